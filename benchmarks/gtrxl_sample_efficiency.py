@@ -1,0 +1,158 @@
+"""Sample efficiency of the GTrXL variants against LSTM and GRU memories (thesis Fig. 7.1, Table 6.10).
+
+Table ``gtrxl_sample_efficiency`` (raw results in ``results/raw/gtrxl_sample_efficiency/``). Every
+cell of the grid env x memory x seed trains ``MemoryPPO`` for the env's budget with the same PPO
+hyperparameters (:class:`Config`) and records the success rate of the training episodes that
+ended in each window of ``window`` env steps (stochastic actions, as the learning curves of the
+thesis). Memories: LSTM and GRU (128 units), and four transformers of the same size (2 layers,
+``d_model=64``, 4 heads x 16, MLP 128, ``mem_len=64``, sized so that the grid fits the budget of
+about an hour on two cores): GTrXL with GRU gating, GTrXL with Output gating, TrXL-I and TrXL.
+Envs: ``IMaze-v0`` (9 x 9, horizon 150; the thesis's I-Maze) and ``CueRecall`` with 4 cues and a
+delay of 48 steps (a longer recall than the default test task).
+
+Run (from the repository root)::
+
+    python benchmarks/gtrxl_sample_efficiency.py            # default budget, about an hour on 2 cores
+    python benchmarks/gtrxl_sample_efficiency.py --quick    # a few minutes
+    python benchmarks/regenerate.py --tables gtrxl_sample_efficiency
+
+A rerun skips the cells already recorded with the same config (see :mod:`harness`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from common import RAW
+from harness import Cell, grid, run_grid
+
+TABLE = "gtrxl_sample_efficiency"
+
+_TRANSFORMER = dict(d_model=64, n_layers=2, n_heads=4, head_dim=16, mlp_dim=128, mem_len=64)
+#: The memories of the table: MemoryPPO policy name and policy_kwargs.
+POLICIES: dict[str, tuple[str, dict[str, Any]]] = {
+    "LSTM": ("MlpLstmPolicy", dict(lstm_hidden_size=128)),
+    "GRU": ("MlpGruPolicy", dict(lstm_hidden_size=128)),
+    "GTrXL (GRU)": ("MlpGTrXLPolicy", dict(memory_kwargs=dict(_TRANSFORMER, variant="gtrxl", gating="gru"))),
+    "GTrXL (Output)": ("MlpGTrXLPolicy", dict(memory_kwargs=dict(_TRANSFORMER, variant="gtrxl", gating="output"))),
+    "TrXL-I": ("MlpGTrXLPolicy", dict(memory_kwargs=dict(_TRANSFORMER, variant="trxl-i"))),
+    "TrXL": ("MlpGTrXLPolicy", dict(memory_kwargs=dict(_TRANSFORMER, variant="trxl"))),
+}
+#: Env ids and the options the table uses (gym.make kwargs).
+ENVS: dict[str, dict[str, Any]] = {
+    "sb3_memory/IMaze-v0": {},
+    "sb3_memory/CueRecall-v0": {"n_cues": 4, "delay": 48},
+}
+BUDGETS = {"sb3_memory/IMaze-v0": 500_000, "sb3_memory/CueRecall-v0": 150_000}
+QUICK_BUDGETS = {"sb3_memory/IMaze-v0": 20_000, "sb3_memory/CueRecall-v0": 10_000}
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """The PPO settings every cell shares (the table header prints them)."""
+
+    n_envs: int = 16
+    n_steps: int = 128
+    batch_size: int = 256
+    seq_len: int = 64
+    n_epochs: int = 4
+    learning_rate: float = 3e-4
+    ent_coef: float = 0.01
+    gamma: float = 0.99
+    window: int = 10_000
+    device: str = "cpu"
+
+
+def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
+    """Train one cell; return its learning curve (module level: it runs in a worker process).
+
+    :return: ``window_end`` (env steps at the end of each window), ``success`` (success rate of the
+        episodes that ended in the window, None if none did), ``episodes`` (their count) and
+        ``fps``.
+    """
+    import time
+
+    import numpy as np
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_util import make_vec_env
+
+    import sb3_memory.envs  # noqa: F401  (registers the ids)
+    from sb3_memory import MemoryPPO
+
+    settings = Config(**config)
+    policy, policy_kwargs = POLICIES[cell.policy]
+    env = make_vec_env(cell.env_id, n_envs=settings.n_envs, seed=cell.seed, env_kwargs=ENVS[cell.env_id])
+
+    class SuccessCurve(BaseCallback):
+        """Success of the episodes that end in each window of env steps."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.window_end: list[int] = []
+            self.success: list[float | None] = []
+            self.episodes: list[int] = []
+            self._current: list[float] = []
+
+        def _on_step(self) -> bool:
+            for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
+                if done:
+                    self._current.append(float(info["success"]))
+            if self.num_timesteps >= (len(self.window_end) + 1) * settings.window:
+                self.window_end.append(self.num_timesteps)
+                self.success.append(float(np.mean(self._current)) if self._current else None)
+                self.episodes.append(len(self._current))
+                self._current = []
+            return True
+
+    model = MemoryPPO(
+        policy,
+        env,
+        n_steps=settings.n_steps,
+        batch_size=settings.batch_size,
+        seq_len=settings.seq_len,
+        n_epochs=settings.n_epochs,
+        learning_rate=settings.learning_rate,
+        ent_coef=settings.ent_coef,
+        gamma=settings.gamma,
+        policy_kwargs=policy_kwargs,
+        seed=cell.seed,
+        device=settings.device,
+    )
+    curve = SuccessCurve()
+    start = time.perf_counter()
+    model.learn(cell.budget, callback=curve)
+    seconds = time.perf_counter() - start
+    env.close()
+    return {
+        "window_end": curve.window_end,
+        "success": curve.success,
+        "episodes": curve.episodes,
+        "fps": model.num_timesteps / seconds,
+        "env_kwargs": ENVS[cell.env_id],
+        "policy_name": policy,
+        "policy_kwargs": policy_kwargs,
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help=f"budgets {QUICK_BUDGETS} (a few minutes)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--envs", nargs="+", default=list(ENVS), choices=list(ENVS))
+    parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=list(POLICIES))
+    parser.add_argument("--workers", type=int, default=2, help="parallel processes (default 2, one per core)")
+    parser.add_argument("--out", type=Path, default=RAW / TABLE)
+    args = parser.parse_args(argv)
+    budgets = QUICK_BUDGETS if args.quick else BUDGETS
+    config = dataclasses.asdict(Config(window=2_000) if args.quick else Config())
+    # Longest runs first, so that the two workers finish together.
+    cells = sorted(grid(args.envs, args.policies, args.seeds, budgets), key=lambda c: (-c.budget, c.policy in ("LSTM", "GRU")))
+    run_grid(cells, train_cell, table=TABLE, kind="learning", config=config, out=args.out, workers=args.workers)
+
+
+if __name__ == "__main__":
+    main()

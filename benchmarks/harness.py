@@ -1,0 +1,133 @@
+"""Grids of learning runs: each table declares its cells, the harness runs what is not done yet.
+
+A table that trains agents declares a grid of :class:`Cell` s (env x policy x seed x budget) and a
+module-level function that trains one cell and returns its metrics. :func:`run_grid`
+
+* skips every cell whose record (same cell, same config) is already in the table's raw folder, so
+  a killed run loses only the cells in flight and a rerun finishes the rest;
+* runs the other cells in ``workers`` processes (one torch thread each: two workers use both
+  cores of the reference machine);
+* appends one JSON line per finished cell, in the order cells finish, stamped with versions,
+  machine and commit (:mod:`common`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import multiprocessing
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+from common import append_record, machine, new_results_file, source, utc_now, versions
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One run of a grid.
+
+    :param env_id: the gymnasium id of the env.
+    :param policy: the table's name of the policy (a key of the table's policy list).
+    :param seed: the seed of the env, the model and torch.
+    :param budget: env steps of training.
+    """
+
+    env_id: str
+    policy: str
+    seed: int
+    budget: int
+
+
+def grid(env_ids: Iterable[str], policies: Iterable[str], seeds: Iterable[int], budget: int | dict[str, int]) -> list[Cell]:
+    """Every cell of ``env_ids x policies x seeds``, in that nesting order.
+
+    :param budget: env steps per run, or per env id.
+    """
+    policies, seeds = list(policies), list(seeds)
+    cells = []
+    for env_id in env_ids:
+        steps = budget[env_id] if isinstance(budget, dict) else budget
+        cells += [Cell(env_id, policy, seed, steps) for policy in policies for seed in seeds]
+    return cells
+
+
+def _key(cell: dict[str, Any], config: dict[str, Any]) -> str:
+    return json.dumps({"cell": cell, "config": config}, sort_keys=True)
+
+
+def done_cells(folder: Path, kind: str, config: dict[str, Any]) -> set[Cell]:
+    """The cells that already have a record of ``kind`` with this ``config`` in ``folder``."""
+    done = set()
+    for path in folder.glob("*.jsonl"):
+        for line in path.read_text(encoding="utf-8").splitlines():
+            record = json.loads(line) if line.strip() else {}
+            if record.get("kind") == kind and record.get("config") == config and "cell" in record:
+                done.add(Cell(**record["cell"]))
+    return done
+
+
+def _timed(train: Callable[[Cell, dict[str, Any]], dict[str, Any]], cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
+    """Run ``train`` in a worker: one torch thread, wall time measured there."""
+    import torch as th
+
+    th.set_num_threads(1)
+    start = time.perf_counter()
+    metrics = train(cell, config)
+    return {"metrics": metrics, "wall_seconds": time.perf_counter() - start}
+
+
+def run_grid(
+    cells: Sequence[Cell],
+    train: Callable[[Cell, dict[str, Any]], dict[str, Any]],
+    *,
+    table: str,
+    kind: str,
+    config: dict[str, Any],
+    out: Path,
+    workers: int = 2,
+    log: Callable[[str], None] = print,
+) -> Path | None:
+    """Train every cell of ``cells`` that has no record yet; append one record per cell as it ends.
+
+    :param cells: the grid.
+    :param train: ``train(cell, config) -> metrics`` (JSON-serialisable); a module-level function,
+        because it runs in another process.
+    :param table: the table name written in each record.
+    :param kind: the record kind (tells a table's kinds of records apart).
+    :param config: the settings every cell shares; part of the identity of a done cell.
+    :param out: the table's raw folder; a new ``<UTC time>.jsonl`` is created when something is run.
+    :param workers: processes; 1 runs the cells in this process, one after the other.
+    :param log: receives one line per finished cell.
+    :return: the new raw file, or None when every cell was done already.
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    done = done_cells(out, kind, config) if out.exists() else set()
+    pending = [cell for cell in cells if cell not in done]
+    log(f"{table}: {len(cells) - len(pending)} of {len(cells)} cells done already, {len(pending)} to run")
+    if not pending:
+        return None
+    path = new_results_file(out)
+    stamp = {"versions": versions(), "machine": machine(), "source": source(), "workers": workers}
+
+    def record(cell: Cell, result: dict[str, Any]) -> dict[str, Any]:
+        return {"table": table, "kind": kind, "cell": dataclasses.asdict(cell), "config": config, **result, **stamp, "time": utc_now()}
+
+    with path.open("a", encoding="utf-8") as file:
+        if workers == 1:
+            for cell in pending:
+                append_record(file, record(cell, _timed(train, cell, config)))
+                log(f"done {cell}")
+        else:
+            # spawn, not fork: a forked child would inherit this process's torch thread pools.
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+                futures: dict[Future[dict[str, Any]], Cell] = {pool.submit(_timed, train, cell, config): cell for cell in pending}
+                for future in as_completed(futures):
+                    append_record(file, record(futures[future], future.result()))
+                    log(f"done {futures[future]}")
+    log(f"wrote {path}")
+    return path
