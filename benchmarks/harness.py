@@ -114,7 +114,8 @@ def run_grid(
     stamp = {"versions": versions(), "machine": machine(), "source": source(), "workers": workers}
 
     def record(cell: Cell, result: dict[str, Any]) -> dict[str, Any]:
-        return {"table": table, "kind": kind, "cell": dataclasses.asdict(cell), "config": config, **result, **stamp, "time": utc_now()}
+        cell_fields = dataclasses.asdict(cell)
+        return {"table": table, "kind": kind, "cell": cell_fields, "config": config, **result, **stamp, "time": utc_now()}
 
     with path.open("a", encoding="utf-8") as file:
         if workers == 1:

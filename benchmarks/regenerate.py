@@ -10,7 +10,7 @@ Run (from the repository root)::
     python benchmarks/regenerate.py                              # raw: benchmarks/results/raw
     python benchmarks/regenerate.py --raw DIR --out DIR          # e.g. on a test fixture
 
-Only numpy and the standard library are used.
+Tables use numpy and the standard library; plots use matplotlib (the ``dev`` extra).
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from pathlib import Path
 from result_tables import README_EXCERPT, write_text
 from result_tables.env_speed import build_env_speed
 from result_tables.gtrxl import build_gtrxl
+from result_tables.gtrxl_sample_efficiency import build_gtrxl_sample_efficiency
 from result_tables.ppo_throughput import build_ppo_throughput
 from result_tables.rl2_metaworld import build_rl2_metaworld
 
@@ -33,6 +34,7 @@ TABLES: dict[str, Callable[[Path, Path], list[Path]]] = {
     "env_speed": build_env_speed,
     "rl2_metaworld": build_rl2_metaworld,
     "gtrxl": build_gtrxl,
+    "gtrxl_sample_efficiency": build_gtrxl_sample_efficiency,
 }
 
 
