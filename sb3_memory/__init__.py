@@ -2,11 +2,12 @@
 
 from sb3_memory import envs  # registers the environments
 from sb3_memory.evaluation import evaluate_meta
-from sb3_memory.memory import GRUMemory, GTrXLMemory, LSTMMemory, Memory
+from sb3_memory.memory import EgoNeuralMapMemory, GRUMemory, GTrXLMemory, LSTMMemory, Memory, NeuralMapMemory
 from sb3_memory.policies import (
     CnnGruPolicy,
     CnnGTrXLPolicy,
     CnnLstmPolicy,
+    EgoNeuralMapPolicy,
     MemoryActorCriticPolicy,
     MemoryStates,
     MlpGruPolicy,
@@ -15,6 +16,7 @@ from sb3_memory.policies import (
     MultiInputGruPolicy,
     MultiInputGTrXLPolicy,
     MultiInputLstmPolicy,
+    NeuralMapPolicy,
 )
 from sb3_memory.ppo import MemoryPPO
 from sb3_memory.tasks import HighwayTasks, MetaWorldTasks, TaskDistribution, TaskEnvTasks
@@ -26,6 +28,8 @@ __all__ = [
     "CnnGTrXLPolicy",
     "CnnGruPolicy",
     "CnnLstmPolicy",
+    "EgoNeuralMapMemory",
+    "EgoNeuralMapPolicy",
     "GRUMemory",
     "GTrXLMemory",
     "HighwayTasks",
@@ -42,6 +46,8 @@ __all__ = [
     "MultiInputGTrXLPolicy",
     "MultiInputGruPolicy",
     "MultiInputLstmPolicy",
+    "NeuralMapMemory",
+    "NeuralMapPolicy",
     "TaskDistribution",
     "TaskEnvTasks",
     "__version__",

@@ -25,9 +25,10 @@ from stable_baselines3.common.torch_layers import (
     MlpExtractor,
     NatureCNN,
 )
-from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule, TensorDict
 from torch import nn
 
+from sb3_memory.envs.base import POSITION_SIGNAL_KEYS
 from sb3_memory.memory.base import (
     Memory,
     State,
@@ -39,6 +40,7 @@ from sb3_memory.memory.base import (
 from sb3_memory.memory.gru import GRUMemory
 from sb3_memory.memory.gtrxl import GTrXLMemory
 from sb3_memory.memory.lstm import LSTMMemory
+from sb3_memory.memory.neural_map import EgoNeuralMapMemory, NeuralMapMemory
 
 
 class MemoryStates(NamedTuple):
@@ -128,6 +130,10 @@ class MemoryActorCriticPolicy(ActorCriticPolicy):
         assert self.memory_class is not None
         try:
             # features_dim is a numpy integer for MultiDiscrete / MultiBinary spaces.
+            if self.memory_class.reads_observation:
+                # Memories that read observation entries (the Neural Map's position) check the space.
+                factory: Any = self.memory_class
+                return factory(int(self.features_dim), observation_space=self.observation_space, **self.memory_kwargs)
             return self.memory_class(int(self.features_dim), **self.memory_kwargs)
         except TypeError as error:
             raise ValueError(
@@ -166,14 +172,26 @@ class MemoryActorCriticPolicy(ActorCriticPolicy):
 
     @staticmethod
     def _run_memory(
-        memory: Memory, features: th.Tensor, state: State, episode_starts: th.Tensor, return_state: bool = True
+        memory: Memory,
+        features: th.Tensor,
+        state: State,
+        episode_starts: th.Tensor,
+        return_state: bool = True,
+        obs: PyTorchObs | None = None,
     ) -> tuple[th.Tensor, State | None]:
-        """Run ``memory`` on time-major flat features ``[T * B, D]``; returns ``[T * B, H]``."""
+        """Run ``memory`` on time-major flat features ``[T * B, D]``; returns ``[T * B, H]``.
+
+        :param obs: the observations, for the entries the memory reads as side inputs.
+        """
         n_seq = state_batch_size(state)
         if n_seq is None or features.shape[0] % n_seq != 0:
             raise ValueError(f"{features.shape[0]} observations cannot be split into sequences for a state of batch size {n_seq}")
         x = features.reshape(-1, n_seq, features.shape[-1])
-        y, new_state = memory(x, state, episode_starts.reshape(-1, n_seq).float(), return_state=return_state)
+        side: dict[str, th.Tensor] = {}
+        if memory.side_inputs:
+            assert isinstance(obs, dict), "a memory with side inputs is built only for Dict observations"
+            side = {key: obs[key].float().reshape(x.shape[0], n_seq, -1) for key in memory.side_inputs}
+        y, new_state = memory(x, state, episode_starts.reshape(-1, n_seq).float(), return_state=return_state, **side)
         return y.reshape(-1, y.shape[-1]), new_state
 
     def _latents(
@@ -184,10 +202,10 @@ class MemoryActorCriticPolicy(ActorCriticPolicy):
         pi_features, vf_features = cast(
             tuple[th.Tensor, th.Tensor], (features, features) if self.share_features_extractor else features
         )
-        latent_pi, pi_state = self._run_memory(self.memory_actor, pi_features, states.pi, episode_starts, return_state)
+        latent_pi, pi_state = self._run_memory(self.memory_actor, pi_features, states.pi, episode_starts, return_state, obs)
         vf_state: State | None = ()
         if self.memory_critic is not None:
-            latent_vf, vf_state = self._run_memory(self.memory_critic, vf_features, states.vf, episode_starts, return_state)
+            latent_vf, vf_state = self._run_memory(self.memory_critic, vf_features, states.vf, episode_starts, return_state, obs)
         elif self.shared_memory:
             latent_vf = latent_pi.detach()
         else:
@@ -237,9 +255,9 @@ class MemoryActorCriticPolicy(ActorCriticPolicy):
         """Values ``[N, 1]`` from the critic's path only (used for bootstrapping)."""
         features = super(ActorCriticPolicy, self).extract_features(obs, self.vf_features_extractor)
         if self.memory_critic is not None:
-            latent_vf, _ = self._run_memory(self.memory_critic, features, states.vf, episode_starts, False)
+            latent_vf, _ = self._run_memory(self.memory_critic, features, states.vf, episode_starts, False, obs)
         elif self.shared_memory:
-            latent_pi, _ = self._run_memory(self.memory_actor, features, states.pi, episode_starts, False)
+            latent_pi, _ = self._run_memory(self.memory_actor, features, states.pi, episode_starts, False, obs)
             latent_vf = latent_pi.detach()
         else:
             assert self.critic is not None
@@ -251,7 +269,7 @@ class MemoryActorCriticPolicy(ActorCriticPolicy):
     ) -> tuple[Distribution, State]:
         """Action distribution and new actor state, from the actor's path only."""
         features = super(ActorCriticPolicy, self).extract_features(obs, self.pi_features_extractor)
-        latent_pi, new_state = self._run_memory(self.memory_actor, features, state, episode_starts)
+        latent_pi, new_state = self._run_memory(self.memory_actor, features, state, episode_starts, True, obs)
         return self._get_action_dist_from_latent(self.mlp_extractor.forward_actor(latent_pi)), new_state  # type: ignore[return-value]
 
     def _predict(  # type: ignore[override]
@@ -452,3 +470,53 @@ class MultiInputGTrXLPolicy(MlpGTrXLPolicy):
     """Gated Transformer-XL policy for Dict observations (``CombinedExtractor`` features)."""
 
     default_features_extractor_class = CombinedExtractor
+
+
+class MapInputExtractor(CombinedExtractor):
+    """SB3's ``CombinedExtractor`` over a Dict observation minus the entries a map memory reads itself.
+
+    The Neural Map is told where the agent is through its write address, not through its input
+    (the thesis's "Neural Map" rows; its "+ Pos" rows also feed the position: ``exclude=()``).
+
+    :param observation_space: a Dict space.
+    :param exclude: keys left out of the features (default the position signals of the env suite).
+    :param kwargs: further options of ``CombinedExtractor`` (``cnn_output_dim``, ``normalized_image``).
+    """
+
+    def __init__(self, observation_space: spaces.Dict, exclude: tuple[str, ...] = POSITION_SIGNAL_KEYS, **kwargs: Any) -> None:
+        if not isinstance(observation_space, spaces.Dict):
+            raise ValueError(
+                f"the Neural Map policies need Dict observations with the position signals, got {observation_space}: "
+                "build the env with position_signals=True (e.g. gym.make('sb3_memory/GoalSearch-v0', position_signals=True))"
+            )
+        kept = spaces.Dict({key: space for key, space in observation_space.spaces.items() if key not in exclude})
+        if not kept.spaces:
+            raise ValueError(f"the observation has no entry besides {sorted(exclude)}: nothing is left to embed")
+        super().__init__(kept, **kwargs)
+
+    def forward(self, observations: TensorDict) -> th.Tensor:  # type: ignore[override]
+        return super().forward({key: observations[key] for key in self.extractors})
+
+
+class NeuralMapPolicy(MemoryActorCriticPolicy):
+    """Neural Map policy (thesis ch. 2) for Dict observations with a ``"position"`` entry.
+
+    The memory's options go in ``memory_kwargs`` (see :class:`~sb3_memory.memory.neural_map.NeuralMapMemory`)::
+
+        env = make_vec_env("sb3_memory/GoalSearch-v0", n_envs=8, env_kwargs=dict(position_signals=True))
+        MemoryPPO("NeuralMapPolicy", env, policy_kwargs=dict(memory_kwargs=dict(map_size=8, write="gru")))
+
+    The features leave out the position signals (:class:`MapInputExtractor`).
+    """
+
+    memory_class = NeuralMapMemory
+    default_features_extractor_class = MapInputExtractor
+
+
+class EgoNeuralMapPolicy(NeuralMapPolicy):
+    """Ego-centric Neural Map policy (thesis §2.3) for Dict observations with an ``"ego_motion"`` entry.
+
+    Options in ``memory_kwargs`` (see :class:`~sb3_memory.memory.neural_map.EgoNeuralMapMemory`).
+    """
+
+    memory_class = EgoNeuralMapMemory

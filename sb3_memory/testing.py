@@ -27,7 +27,13 @@ def random_episode_starts(n_steps: int, batch: int, p: float, generator: th.Gene
     return (th.rand(n_steps, batch, generator=generator) < p).float()
 
 
-def step_vs_chunk_error(memory: Memory, x: th.Tensor, episode_starts: th.Tensor, state: State | None = None) -> float:
+def step_vs_chunk_error(
+    memory: Memory,
+    x: th.Tensor,
+    episode_starts: th.Tensor,
+    state: State | None = None,
+    side_inputs: dict[str, th.Tensor] | None = None,
+) -> float:
     """Largest absolute difference between one chunked call and ``T`` single-step calls.
 
     Compares the outputs ``[T, B, H]`` and every tensor of the final state.
@@ -36,14 +42,17 @@ def step_vs_chunk_error(memory: Memory, x: th.Tensor, episode_starts: th.Tensor,
     :param x: ``[T, B, D]``.
     :param episode_starts: ``[T, B]``.
     :param state: the start state; the initial state by default.
+    :param side_inputs: the memory's side inputs (:attr:`Memory.side_inputs`), ``[T, B, ...]`` each.
     """
     state = memory.initial_state(x.shape[1], x.device) if state is None else state
+    side = side_inputs or {}
     with th.no_grad():
-        y_chunk, state_chunk = memory(x, state, episode_starts)
+        y_chunk, state_chunk = memory(x, state, episode_starts, **side)
         step_state = state
         outputs = []
         for t in range(x.shape[0]):
-            y, step_state = memory(x[t : t + 1], step_state, episode_starts[t : t + 1])
+            step_side = {key: value[t : t + 1] for key, value in side.items()}
+            y, step_state = memory(x[t : t + 1], step_state, episode_starts[t : t + 1], **step_side)
             outputs.append(y)
         y_steps = th.cat(outputs)
     errors = [float((y_chunk - y_steps).abs().max())]

@@ -21,7 +21,7 @@ Conventions
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any, Union
+from typing import Any, ClassVar, Union
 
 import numpy as np
 import torch as th
@@ -42,6 +42,13 @@ class Memory(nn.Module):
 
     #: size ``H`` of the output vector at every step.
     output_dim: int
+    #: Whether the constructor takes ``observation_space=`` (the policy's whole observation space).
+    #: Memories that read observation entries besides the features (the Neural Map reads the agent's
+    #: position) set it, check the space there and name the entries in :attr:`side_inputs`.
+    reads_observation: ClassVar[bool] = False
+    #: Keys of the (Dict) observation that the policy passes to :meth:`forward` as keyword
+    #: arguments, each time-major ``[T, B, ...]`` like ``x``.
+    side_inputs: tuple[str, ...] = ()
 
     def __init__(self, input_dim: int) -> None:
         super().__init__()

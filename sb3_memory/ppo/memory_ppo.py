@@ -23,6 +23,7 @@ from sb3_memory.policies import (
     CnnGruPolicy,
     CnnGTrXLPolicy,
     CnnLstmPolicy,
+    EgoNeuralMapPolicy,
     MemoryActorCriticPolicy,
     MemoryStates,
     MlpGruPolicy,
@@ -31,6 +32,7 @@ from sb3_memory.policies import (
     MultiInputGruPolicy,
     MultiInputGTrXLPolicy,
     MultiInputLstmPolicy,
+    NeuralMapPolicy,
 )
 from sb3_memory.ppo.buffers import MemoryDictRolloutBuffer, MemoryRolloutBuffer
 
@@ -110,6 +112,8 @@ class MemoryPPO(RecurrentPPO):
         "MlpGTrXLPolicy": MlpGTrXLPolicy,
         "CnnGTrXLPolicy": CnnGTrXLPolicy,
         "MultiInputGTrXLPolicy": MultiInputGTrXLPolicy,
+        "NeuralMapPolicy": NeuralMapPolicy,
+        "EgoNeuralMapPolicy": EgoNeuralMapPolicy,
     }
     policy: MemoryActorCriticPolicy
     rollout_buffer: MemoryRolloutBuffer | MemoryDictRolloutBuffer  # type: ignore[assignment]

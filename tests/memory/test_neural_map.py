@@ -1,0 +1,286 @@
+"""Neural Map and ego-centric Neural Map: the map operations, exactness, replay under MemoryPPO, errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.env_util import make_vec_env
+
+from sb3_memory import MemoryPPO
+from sb3_memory.memory.neural_map import EgoNeuralMapMemory, NeuralMapMemory
+from sb3_memory.memory.neural_map_ops import context_read, counter_transform, read_cells, write_cells
+from sb3_memory.policies import MapInputExtractor
+from sb3_memory.testing import random_episode_starts, replay_errors, step_vs_chunk_error
+
+GRID = 7  # a 7 x 7 position space: rows and columns 0..6
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread() -> Any:
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(threads)
+
+
+def signal_space(grid: int = GRID) -> spaces.Dict:
+    high = np.full(2, grid - 1, dtype=np.float32)
+    return spaces.Dict(
+        {
+            "observation": spaces.Box(0.0, 1.0, (5,), dtype=np.float32),
+            "position": spaces.Box(np.zeros(2, np.float32), high, dtype=np.float32),
+            "heading": spaces.Box(0.0, 3.0, (1,), dtype=np.float32),
+            "ego_motion": spaces.Box(-1.0, 1.0, (3,), dtype=np.float32),
+        }
+    )
+
+
+def random_side_inputs(n_steps: int, batch: int, generator: th.Generator) -> dict[str, th.Tensor]:
+    """A random walk on the grid: positions, headings and the matching ego-motions."""
+    position = th.randint(0, GRID, (n_steps, batch, 2), generator=generator).float()
+    heading = th.randint(0, 4, (n_steps, batch, 1), generator=generator).float()
+    motion = th.randint(-1, 2, (n_steps, batch, 3), generator=generator).float()
+    return {"position": position, "heading": heading, "ego_motion": motion}
+
+
+SMALL = dict(channels=4, state_dim=8, read_channels=4, controller_size=6)
+MEMORIES = {
+    "nmap-gru": (NeuralMapMemory, dict(write="gru")),
+    "nmap-plain-4x4": (NeuralMapMemory, dict(write="plain", map_size=4)),
+    "nmap-controller": (NeuralMapMemory, dict(controller=True, read_layers=2)),
+    "ego-world": (EgoNeuralMapMemory, dict()),
+    "ego-agent-controller": (EgoNeuralMapMemory, dict(frame="agent", controller=True)),
+}
+
+
+def make_memory(name: str) -> NeuralMapMemory:
+    cls, options = MEMORIES[name]
+    th.manual_seed(0)
+    return cls(5, observation_space=signal_space(), **SMALL, **options)
+
+
+# --- the map operations -------------------------------------------------------------------------
+
+
+def test_write_changes_exactly_one_cell_per_map() -> None:
+    maps = th.randn(3, 4, 5, 6)
+    cells = th.tensor([0, 7, 29])
+    features = th.randn(3, 4)
+    written = write_cells(maps, cells, features)
+    changed = (written != maps).any(dim=1).flatten(1)  # [B, H * W]
+    assert changed.sum(dim=1).tolist() == [1, 1, 1]
+    assert changed.nonzero()[:, 1].tolist() == cells.tolist()
+    assert th.equal(read_cells(written, cells), features)
+    assert not th.equal(maps, written), "the input map must not be modified in place"
+
+
+def test_memory_step_writes_only_the_agents_cell() -> None:
+    memory = make_memory("nmap-gru")
+    generator = th.Generator().manual_seed(1)
+    state = memory.initial_state(2)
+    state = {"map": th.randn(2, 4, GRID, GRID, generator=generator)}
+    side = {"position": th.tensor([[[3.0, 5.0], [0.0, 6.0]]])}
+    with th.no_grad():
+        _, new_state = memory(th.randn(1, 2, 5, generator=generator), state, th.zeros(1, 2), **side)
+    changed = (new_state["map"] != state["map"]).any(dim=1)  # [B, H, W]
+    assert changed.nonzero().tolist() == [[0, 3, 5], [1, 0, 6]]
+
+
+def test_counter_transform_shifts_by_minus_the_motion_and_zero_fills() -> None:
+    maps = th.arange(1.0, 26.0).view(1, 1, 5, 5).repeat(2, 3, 1, 1)
+    # env 0 moved one row down (+1, 0); env 1 one column left (0, -1)
+    shifted = counter_transform(maps, th.tensor([[1.0, 0.0], [0.0, -1.0]]))
+    assert th.equal(shifted[0, :, :4], maps[0, :, 1:]), "content moves up by one row"
+    assert th.equal(shifted[0, :, 4], th.zeros(3, 5)), "the new row is zero"
+    assert th.equal(shifted[1, :, :, 1:], maps[1, :, :, :4]), "content moves right by one column"
+    assert th.equal(shifted[1, :, :, 0], th.zeros(3, 5)), "the new column is zero"
+    assert th.equal(counter_transform(maps, th.zeros(2, 2)), maps)
+
+
+def test_counter_transform_turns_the_map_against_the_agents_turn() -> None:
+    maps = th.zeros(1, 1, 5, 5)
+    maps[0, 0, 2, 3] = 1.0  # one cell to the agent's right
+    turned = counter_transform(maps, th.zeros(1, 2), th.tensor([1.0]))  # a clockwise quarter turn
+    assert turned[0, 0].nonzero().tolist() == [[1, 2]], "what was to the right is now straight ahead"
+    back = counter_transform(turned, th.zeros(1, 2), th.tensor([-1.0]))
+    assert th.equal(back, maps)
+
+
+def test_context_weights_sum_to_one_and_read_the_attended_cell() -> None:
+    maps = th.zeros(2, 3, 4, 4)
+    maps[:, :, 1, 2] = 5.0
+    context, weights = context_read(maps, th.ones(2, 3))
+    assert th.allclose(weights.sum(dim=(1, 2)), th.ones(2))
+    assert weights[0].argmax() == 1 * 4 + 2
+    assert th.allclose(context, (weights.flatten(1) @ maps.flatten(2).transpose(1, 2)[0]).view(2, 3))
+
+
+def test_downsampling_maps_maze_cells_evenly_onto_the_map() -> None:
+    memory = NeuralMapMemory(5, observation_space=signal_space(15), map_size=8, **SMALL)
+    positions = th.stack([th.arange(15.0), th.zeros(15)], dim=1)
+    _, cells = memory._locate(th.zeros(15, 4, 8, 8), {"position": positions})
+    rows = cells[:, 0].tolist()
+    assert rows == sorted(rows) and rows[0] == 0 and rows[-1] == 7
+    assert set(rows) == set(range(8)), "every map row is used"
+    assert max(rows.count(r) for r in range(8)) == 2
+
+
+def test_ego_map_in_the_world_frame_follows_a_step_east() -> None:
+    memory = EgoNeuralMapMemory(5, observation_space=signal_space(), **SMALL)
+    assert memory.map_shape == (2 * GRID - 1, 2 * GRID - 1)
+    maps = th.zeros(1, 4, 13, 13)
+    maps[0, :, 6, 6] = 1.0  # what the agent wrote where it stood
+    # It stepped forward facing east (heading 1, no turn): the written cell is now one column west.
+    side = {"ego_motion": th.tensor([[1.0, 0.0, 0.0]]), "heading": th.tensor([[1.0]])}
+    moved, cells = memory._locate(maps, side)
+    assert moved[0, 0].nonzero().tolist() == [[6, 5]]
+    assert cells.tolist() == [[6, 6]]
+
+
+# --- exactness ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", list(MEMORIES))
+def test_step_by_step_equals_chunked_with_resets(name: str) -> None:
+    memory = make_memory(name)
+    generator = th.Generator().manual_seed(2)
+    n_steps, batch = 12, 3
+    side = random_side_inputs(n_steps, batch, generator)
+    starts = random_episode_starts(n_steps, batch, 0.2, generator)
+    error = step_vs_chunk_error(memory, th.randn(n_steps, batch, 5, generator=generator), starts, side_inputs=side)
+    assert error < 1e-5
+
+
+@pytest.mark.parametrize("name", list(MEMORIES))
+def test_an_episode_start_empties_the_map(name: str) -> None:
+    memory = make_memory(name)
+    generator = th.Generator().manual_seed(3)
+    side = random_side_inputs(6, 2, generator)
+    x = th.randn(6, 2, 5, generator=generator)
+    starts = th.zeros(6, 2)
+    starts[3] = 1.0
+    with th.no_grad():
+        full, _ = memory(x, memory.initial_state(2), starts, **side)
+        fresh, _ = memory(x[3:], memory.initial_state(2), th.zeros(3, 2), **{k: v[3:] for k, v in side.items()})
+    assert th.allclose(full[3:], fresh, atol=1e-6)
+
+
+def test_trace_returns_attention_and_written_cells() -> None:
+    memory = make_memory("nmap-gru")
+    generator = th.Generator().manual_seed(4)
+    side = random_side_inputs(5, 2, generator)
+    trace = memory.trace(th.randn(5, 2, 5, generator=generator), memory.initial_state(2), th.zeros(5, 2), **side)
+    assert trace["attention"].shape == (5, 2, GRID, GRID)
+    assert th.allclose(trace["attention"].sum(dim=(2, 3)), th.ones(5, 2))
+    assert th.equal(trace["written_cell"], side["position"].long())
+
+
+def goal_search_env(n_envs: int = 2) -> Any:
+    return make_vec_env("sb3_memory/GoalSearch-v0", n_envs=n_envs, seed=0, env_kwargs=dict(position_signals=True))
+
+
+@pytest.mark.parametrize(
+    ("policy", "options"),
+    [
+        ("NeuralMapPolicy", dict(map_size=8)),
+        ("NeuralMapPolicy", dict(controller=True, write="plain")),
+        ("EgoNeuralMapPolicy", dict(frame="agent")),
+    ],
+)
+def test_replay_consistency_under_memory_ppo(policy: str, options: dict[str, Any]) -> None:
+    # 100-step episodes in 48-step rollouts at seq_len 16: every chunk but the first starts mid-episode.
+    env = goal_search_env()
+    memory_kwargs = dict(channels=4, state_dim=8, read_channels=4, controller_size=8, **options)
+    model = MemoryPPO(policy, env, n_steps=48, batch_size=32, seq_len=16, seed=0, policy_kwargs=dict(memory_kwargs=memory_kwargs))
+    log_prob_error, value_error = replay_errors(model)
+    assert log_prob_error < 1e-5 and value_error < 1e-5
+
+
+def test_replay_consistency_with_episode_starts_inside_chunks() -> None:
+    env = make_vec_env(
+        lambda: gym.wrappers.TimeLimit(gym.make("sb3_memory/GoalSearch-v0", position_signals=True).unwrapped, 7),
+        n_envs=2,
+        seed=0,
+    )
+    memory_kwargs = dict(channels=4, state_dim=8, read_channels=4, controller=True, controller_size=8)
+    model = MemoryPPO(
+        "NeuralMapPolicy", env, n_steps=40, batch_size=32, seq_len=16, seed=0, policy_kwargs=dict(memory_kwargs=memory_kwargs)
+    )
+    log_prob_error, value_error = replay_errors(model)
+    assert bool(model.rollout_buffer.episode_starts[1:].any()), "the rollout must hold episode starts"
+    assert log_prob_error < 1e-5 and value_error < 1e-5
+
+
+def test_save_load_gives_identical_actions(tmp_path: Path) -> None:
+    env = goal_search_env()
+    model = MemoryPPO(
+        "EgoNeuralMapPolicy", env, n_steps=16, batch_size=16, seq_len=8, seed=0, policy_kwargs=dict(memory_kwargs=SMALL)
+    )
+    model.learn(32)
+    model.save(tmp_path / "model.zip")
+    loaded = MemoryPPO.load(tmp_path / "model.zip", env=env)
+    obs = env.reset()
+    state_a = state_b = None
+    starts = np.ones(2, dtype=bool)
+    for _ in range(5):
+        action_a, state_a = model.predict(obs, state_a, starts, deterministic=True)
+        action_b, state_b = loaded.predict(obs, state_b, starts, deterministic=True)
+        assert np.array_equal(action_a, action_b)
+        np.testing.assert_allclose(state_a["map"], state_b["map"], atol=1e-6)
+        obs, _, dones, _ = env.step(action_a)
+        starts = dones
+
+
+# --- inputs and errors -------------------------------------------------------------------------
+
+
+def test_features_leave_out_the_position_signals() -> None:
+    extractor = MapInputExtractor(signal_space())
+    assert set(extractor.extractors) == {"observation"} and extractor.features_dim == 5
+    with_position = MapInputExtractor(signal_space(), exclude=())
+    assert with_position.features_dim == 5 + 2 + 1 + 3
+
+
+def test_a_missing_position_is_a_clear_error() -> None:
+    with pytest.raises(ValueError, match="position_signals=True"):
+        NeuralMapMemory(5, observation_space=spaces.Box(0, 1, (5,)))
+    without = spaces.Dict({k: v for k, v in signal_space().spaces.items() if k != "ego_motion"})
+    with pytest.raises(ValueError, match="'ego_motion'"):
+        EgoNeuralMapMemory(5, observation_space=without)
+    env = make_vec_env("sb3_memory/GoalSearch-v0", n_envs=1)
+    with pytest.raises(ValueError, match="position_signals=True"):
+        MemoryPPO("NeuralMapPolicy", env)
+
+
+@pytest.mark.parametrize(
+    ("options", "match"),
+    [
+        (dict(write="soft"), "unknown write"),
+        (dict(channels=0), "channels"),
+        (dict(read_layers=0), "read_layers"),
+    ],
+)
+def test_bad_options_are_clear_errors(options: dict[str, Any], match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        NeuralMapMemory(5, observation_space=signal_space(), **options)
+
+
+def test_ego_map_options_are_checked() -> None:
+    with pytest.raises(ValueError, match="odd"):
+        EgoNeuralMapMemory(5, observation_space=signal_space(), map_size=12)
+    with pytest.raises(ValueError, match="unknown frame"):
+        EgoNeuralMapMemory(5, observation_space=signal_space(), frame="polar")
+
+
+def test_side_inputs_are_checked() -> None:
+    memory = make_memory("nmap-gru")
+    with pytest.raises(ValueError, match="missing"):
+        memory(th.zeros(2, 1, 5), memory.initial_state(1), th.zeros(2, 1))
+    with pytest.raises(ValueError, match="time-major"):
+        memory(th.zeros(2, 1, 5), memory.initial_state(1), th.zeros(2, 1), position=th.zeros(1, 2, 2))
