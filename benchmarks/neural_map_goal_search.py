@@ -1,0 +1,165 @@
+"""Goal-Search with Neural Maps against LSTM and GRU memories (thesis Table 2.1), at a CPU budget.
+
+Table ``neural_map_goal_search`` (raw results in ``results/raw/neural_map_goal_search/``). Every
+cell of the grid agent x seed trains ``MemoryPPO`` on ``sb3_memory/GoalSearch-v0`` (position
+signals on; mazes of sizes 7-15, 100-step episodes) for the budget, then evaluates with sampled
+actions on the train split and on the 1000 held-out test mazes, at the thesis's evaluation horizon of
+500 steps, and records the success per maze size. ``Random`` is evaluated without training.
+
+Agents (every memory with ``shared_memory=True``: the critic reads the actor's memory, as the
+thesis's actor-critic shares one network; the recurrent baselines see the position signals as
+inputs, as the thesis's baselines get position, velocity and orientation):
+
+* LSTM, GRU: 128 units, ``MultiInputLstmPolicy`` / ``MultiInputGruPolicy``;
+* Neural Map (15x15): plain write; Neural Map + GRU (15x15) and (8x8): the GRU write of eq. 2.3;
+* Ego Neural Map + GRU (29x29): ego-centric, world-aligned, twice the maze's extent.
+
+Run (from the repository root)::
+
+    python benchmarks/neural_map_goal_search.py            # default budget (about an hour on 2 cores)
+    python benchmarks/neural_map_goal_search.py --quick    # a few minutes
+    python benchmarks/regenerate.py --tables neural_map_goal_search
+
+A rerun skips the cells already recorded with the same config (see :mod:`harness`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from common import RAW
+from harness import Cell, grid, run_grid
+
+TABLE = "neural_map_goal_search"
+ENV_ID = "sb3_memory/GoalSearch-v0"
+_MAP = dict(channels=16, state_dim=64, read_channels=16)
+#: Agent name -> (MemoryPPO policy, policy_kwargs); "Random" takes uniform actions.
+AGENTS: dict[str, tuple[str, dict[str, Any]]] = {
+    "Random": ("", {}),
+    "LSTM": ("MultiInputLstmPolicy", dict(lstm_hidden_size=128, enable_critic_lstm=False, shared_lstm=True)),
+    "GRU": ("MultiInputGruPolicy", dict(lstm_hidden_size=128, enable_critic_lstm=False, shared_lstm=True)),
+    "Neural Map (15x15)": ("NeuralMapPolicy", dict(memory_kwargs=dict(_MAP, write="plain", map_size=15))),
+    "Neural Map + GRU (15x15)": ("NeuralMapPolicy", dict(memory_kwargs=dict(_MAP, write="gru", map_size=15))),
+    "Neural Map + GRU (8x8)": ("NeuralMapPolicy", dict(memory_kwargs=dict(_MAP, write="gru", map_size=8))),
+    "Ego Neural Map + GRU (29x29)": ("EgoNeuralMapPolicy", dict(memory_kwargs=dict(_MAP, write="gru"))),
+}
+for _name, (_policy, _kwargs) in AGENTS.items():
+    if _policy in ("NeuralMapPolicy", "EgoNeuralMapPolicy"):
+        _kwargs.update(enable_critic_memory=False, shared_memory=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """The settings every cell shares (the table header prints them)."""
+
+    n_envs: int = 16
+    n_steps: int = 128
+    batch_size: int = 512
+    seq_len: int = 32
+    n_epochs: int = 4
+    learning_rate: float = 5e-4
+    ent_coef: float = 0.01
+    gamma: float = 0.99
+    eval_episodes: int = 300
+    eval_horizon: int = 500
+    device: str = "cpu"
+
+
+def _evaluate(model: Any, split: str, settings: Config, seed: int) -> dict[str, list[int]]:
+    """Success and maze size of ``eval_episodes`` episodes of ``split`` (sampled actions)."""
+    import gymnasium as gym
+    import numpy as np
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    n_envs = settings.n_envs
+
+    def make() -> gym.Env:
+        return gym.make(ENV_ID, position_signals=True, split=split, max_episode_steps=settings.eval_horizon)
+
+    env = DummyVecEnv([make] * n_envs)
+    env.seed(seed)
+    obs = env.reset()
+    state, starts = None, np.ones(n_envs, dtype=bool)
+    success: list[int] = []
+    sizes: list[int] = []
+    while len(success) < settings.eval_episodes:
+        if model is None:
+            actions = np.array([env.action_space.sample() for _ in range(n_envs)])
+        else:
+            actions, state = model.predict(obs, state, starts, deterministic=False)
+        obs, _, dones, infos = env.step(actions)
+        starts = dones
+        for done, info in zip(dones, infos, strict=True):
+            if done:
+                success.append(int(info["success"]))
+                sizes.append(int(info["maze_size"]))
+    env.close()
+    return {"success": success[: settings.eval_episodes], "maze_size": sizes[: settings.eval_episodes]}
+
+
+def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
+    """Train one cell and evaluate it on both splits (module level: it runs in a worker process)."""
+    import time
+
+    from stable_baselines3.common.env_util import make_vec_env
+
+    import sb3_memory.envs  # noqa: F401  (registers the ids)
+    from sb3_memory import MemoryPPO
+
+    settings = Config(**config)
+    policy, policy_kwargs = AGENTS[cell.policy]
+    metrics: dict[str, Any] = {"policy_name": policy, "policy_kwargs": policy_kwargs}
+    model = None
+    if policy:
+        env = make_vec_env(ENV_ID, n_envs=settings.n_envs, seed=cell.seed, env_kwargs=dict(position_signals=True))
+        model = MemoryPPO(
+            policy,
+            env,
+            n_steps=settings.n_steps,
+            batch_size=settings.batch_size,
+            seq_len=settings.seq_len,
+            n_epochs=settings.n_epochs,
+            learning_rate=settings.learning_rate,
+            ent_coef=settings.ent_coef,
+            gamma=settings.gamma,
+            policy_kwargs=policy_kwargs,
+            seed=cell.seed,
+            device=settings.device,
+        )
+        start = time.perf_counter()
+        model.learn(cell.budget)
+        metrics["fps"] = model.num_timesteps / (time.perf_counter() - start)
+        recent = [info.get("r", 0.0) for info in model.ep_info_buffer]
+        metrics["final_train_return"] = sum(recent) / max(1, len(recent))
+        env.close()
+    for split in ("train", "test"):
+        metrics[split] = _evaluate(model, split, settings, seed=10_000 + cell.seed)
+    return metrics
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="4,096 steps per run, 48 evaluation episodes (a few minutes)")
+    parser.add_argument("--timesteps", type=int, default=150_000, help="env steps per run (default 150,000)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--agents", nargs="+", default=list(AGENTS), choices=list(AGENTS))
+    parser.add_argument("--workers", type=int, default=2, help="parallel processes (default 2, one per core)")
+    parser.add_argument("--out", type=Path, default=RAW / TABLE)
+    args = parser.parse_args(argv)
+    config = dataclasses.asdict(Config(eval_episodes=48) if args.quick else Config())
+    budget = 4_096 if args.quick else args.timesteps
+    cells = [
+        Cell(c.env_id, c.policy, c.seed, 0 if c.policy == "Random" else c.budget)
+        for c in grid([ENV_ID], args.agents, args.seeds, budget)
+    ]
+    # The slowest agents first, so that the two workers finish together.
+    cells.sort(key=lambda c: (not c.policy.startswith("Ego"), not c.policy.startswith("Neural"), c.policy, c.seed))
+    run_grid(cells, train_cell, table=TABLE, kind="goal_search", config=config, out=args.out, workers=args.workers)
+
+
+if __name__ == "__main__":
+    main()
