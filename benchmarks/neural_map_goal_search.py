@@ -12,7 +12,8 @@ inputs, as the thesis's baselines get position, velocity and orientation):
 
 * LSTM, GRU: 128 units, ``MultiInputLstmPolicy`` / ``MultiInputGruPolicy``;
 * Neural Map (15x15): plain write; Neural Map + GRU (15x15) and (8x8): the GRU write of eq. 2.3;
-* Ego Neural Map + GRU (29x29): ego-centric, world-aligned, twice the maze's extent.
+* Ego Neural Map + GRU (15x15): ego-centric, world-aligned, over twice the maze's extent in cells
+  of 2 x 2 squares (as the thesis's).
 
 Run (from the repository root)::
 
@@ -45,7 +46,7 @@ AGENTS: dict[str, tuple[str, dict[str, Any]]] = {
     "Neural Map (15x15)": ("NeuralMapPolicy", dict(memory_kwargs=dict(_MAP, write="plain", map_size=15))),
     "Neural Map + GRU (15x15)": ("NeuralMapPolicy", dict(memory_kwargs=dict(_MAP, write="gru", map_size=15))),
     "Neural Map + GRU (8x8)": ("NeuralMapPolicy", dict(memory_kwargs=dict(_MAP, write="gru", map_size=8))),
-    "Ego Neural Map + GRU (29x29)": ("EgoNeuralMapPolicy", dict(memory_kwargs=dict(_MAP, write="gru"))),
+    "Ego Neural Map + GRU (15x15)": ("EgoNeuralMapPolicy", dict(memory_kwargs=dict(_MAP, write="gru", cell_size=2))),
 }
 for _name, (_policy, _kwargs) in AGENTS.items():
     if _policy in ("NeuralMapPolicy", "EgoNeuralMapPolicy"):

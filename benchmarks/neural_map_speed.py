@@ -30,7 +30,7 @@ from common import RAW, append_record, machine, new_results_file, source, utc_no
 from neural_map_goal_search import AGENTS, ENV_ID, Config
 
 TABLE = "neural_map_speed"
-DEFAULT_AGENTS = ("LSTM", "Neural Map + GRU (15x15)", "Neural Map + GRU (8x8)", "Ego Neural Map + GRU (29x29)")
+DEFAULT_AGENTS = ("LSTM", "Neural Map + GRU (15x15)", "Neural Map + GRU (8x8)", "Ego Neural Map + GRU (15x15)")
 
 
 def measure(agent: str, timesteps: int, seed: int, settings: Config) -> dict[str, Any]:

@@ -30,17 +30,16 @@ AGENTS = (
     "Neural Map (15x15)",
     "Neural Map + GRU (15x15)",
     "Neural Map + GRU (8x8)",
-    "Ego Neural Map + GRU (29x29)",
+    "Ego Neural Map + GRU (15x15)",
 )
-#: Thesis Table 2.1 (success in %): train 7-11, 13-15, total; test 7-11, 13-15, total. The
-#: thesis's ego map is 15x15 over twice the maze (coarser cells); ours keeps one cell per square.
+#: Thesis Table 2.1 (success in %): train 7-11, 13-15, total; test 7-11, 13-15, total.
 THESIS_TABLE_2_1 = {
     "Random": (41.9, 25.7, 38.1, 46.0, 29.6, 38.8),
     "LSTM": (84.7, 74.1, 87.4, 96.3, 83.4, 91.4),
     "Neural Map (15x15)": (92.4, 80.5, 89.2, 93.5, 87.9, 91.7),
     "Neural Map + GRU (15x15)": (97.0, 89.2, 94.9, 97.7, 94.0, 96.4),
     "Neural Map + GRU (8x8)": (94.9, 90.7, 95.6, 98.0, 95.8, 97.3),
-    "Ego Neural Map + GRU (29x29)": (94.6, 91.1, 95.4, 97.7, 92.1, 95.5),
+    "Ego Neural Map + GRU (15x15)": (94.6, 91.1, 95.4, 97.7, 92.1, 95.5),
 }
 SIZE_GROUPS = (("7-11", (7, 9, 11)), ("13-15", (13, 15)), ("total", None))
 
@@ -73,7 +72,7 @@ def build_neural_map_goal_search(raw: Path, out: Path) -> list[Path]:
         "- Success in % of evaluation episodes (sampled actions) on the train split and on the 1000 held-out test "
         "mazes, by maze size; mean over seeds with a 95% bootstrap interval of the mean "
         f"({BOOTSTRAP_RESAMPLES:,} resamples, seed {BOOTSTRAP_SEED}). Thesis: Table 2.1 (A2C, far more env steps; "
-        "its ego map is 15x15 over twice the maze, ours 29x29 with one cell per square).",
+        "both ego maps are 15x15 over twice the maze, in cells of 2 x 2 squares).",
         f"- Machine: {distinct(r['machine'].get('processor', '') for r in runs)}; "
         f"{distinct(r['machine'].get('cpu_count') for r in runs)} CPU(s); {distinct(r['workers'] for r in runs)} worker "
         "process(es) with one torch thread each.",

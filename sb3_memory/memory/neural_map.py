@@ -146,15 +146,16 @@ class NeuralMapMemory(Memory):
         self.register_buffer("cells_per_map_cell", extent / th.tensor(shape, dtype=th.float32), persistent=False)
         return shape  # type: ignore[return-value]
 
-    def _locate(self, maps: th.Tensor, side: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
+    def _locate(self, memory: dict[str, th.Tensor], side: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
         """The map to read and the cell to write at one step: ``psi(position)``, clipped to the map.
 
+        :param memory: the state at this step (subclasses may update entries other than ``"map"``).
         :param side: ``{"position": [B, 2]}``.
-        :return: ``maps`` and the cells ``[B, 2]`` (int64 rows, columns).
+        :return: the map ``[B, C, H, W]`` and the cells ``[B, 2]`` (int64 rows, columns).
         """
         cells = ((side[POSITION_KEY] - self.position_low) / self.cells_per_map_cell).floor().long()
         limit = th.tensor(self.map_shape, device=cells.device) - 1
-        return maps, th.minimum(cells.clamp(min=0), limit)
+        return memory["map"], th.minimum(cells.clamp(min=0), limit)
 
     # --- the protocol ---------------------------------------------------------------------------
 
@@ -203,7 +204,7 @@ class NeuralMapMemory(Memory):
             keep = keep_all[t]
             # Reset at an episode start: the state becomes the initial (zero) state before the step.
             memory = {key: value * keep.view(-1, *([1] * (value.dim() - 1))) for key, value in memory.items()}
-            maps, cells = self._locate(memory["map"], {key: value[t] for key, value in side.items()})
+            maps, cells = self._locate(memory, {key: value[t] for key, value in side.items()})
             s = s_all[t]
             r = self.read(maps)
             if self.controller_size:
@@ -277,20 +278,37 @@ class EgoNeuralMapMemory(NeuralMapMemory):
     * ``frame="agent"``: the map also turns with the agent (forward is always up), so it needs
       nothing but the ego-motion.
 
-    :param map_size: ``H = W`` (odd); default ``2 n - 1`` for a position space of ``n`` cells per
-        axis, so that the whole maze fits whatever the start.
+    With ``cell_size=k > 1`` (world frame only) a map cell covers ``k x k`` maze squares, as the
+    thesis's 15x15 ego map over a 15-square maze: the motion is accumulated in the state
+    (``"residual"`` ``[B, 2]``, the agent's offset inside the centre cell) and the map moves by one
+    cell each time the offset leaves the cell.
+
+    :param map_size: ``H = W`` (odd); default the smallest odd side that holds ``2 n - 1`` squares
+        for a position space of ``n`` squares per axis, so that the whole maze fits whatever the start.
     :param frame: ``"world"`` or ``"agent"``.
+    :param cell_size: maze squares per map cell along each axis.
     :param kwargs: the other options of :class:`NeuralMapMemory`.
     """
 
     FRAMES = ("world", "agent")
     heading_steps: th.Tensor  # buffer: rows, columns of a step north, east, south, west, [4, 2]
 
-    def __init__(self, input_dim: int, *, frame: str = "world", **kwargs: Any) -> None:
+    def __init__(self, input_dim: int, *, frame: str = "world", cell_size: int = 1, **kwargs: Any) -> None:
         if frame not in self.FRAMES:
             raise ValueError(f"unknown frame {frame!r}; choose one of {list(self.FRAMES)}")
-        self.frame = frame
+        if int(cell_size) < 1:
+            raise ValueError(f"cell_size must be a positive integer, got {cell_size!r}")
+        if int(cell_size) > 1 and frame != "world":
+            raise ValueError("cell_size > 1 needs frame='world' (a coarse map cannot turn about the agent's offset in its cell)")
+        self.frame, self.cell_size = frame, int(cell_size)
         super().__init__(input_dim, **kwargs)
+
+    def initial_state(self, batch_size: int, device: th.device | str = "cpu") -> dict[str, th.Tensor]:
+        """As :meth:`NeuralMapMemory.initial_state`, plus ``residual`` ``[B, 2]`` (zeros) when ``cell_size > 1``."""
+        state = super().initial_state(batch_size, device)
+        if self.cell_size > 1:
+            state["residual"] = th.zeros(batch_size, 2, device=device)
+        return state
 
     def _configure(self, observation_space: spaces.Space | None, map_size: int | tuple[int, int] | None) -> tuple[int, int]:
         name = type(self).__name__
@@ -305,7 +323,9 @@ class EgoNeuralMapMemory(NeuralMapMemory):
             if not isinstance(position, spaces.Box) or not th.isfinite(th.as_tensor(position.high)).all():
                 raise ValueError(f"{name} needs map_size=... when the observation has no bounded 'position' entry to size it")
             extent = th.as_tensor(position.high, dtype=th.float32) - th.as_tensor(position.low, dtype=th.float32) + 1
-            shape = tuple(2 * int(v) - 1 for v in extent.round())
+            # ceil((2 n - 1) / cell_size) cells, made odd.
+            sides = ((2 * int(v) - 1 + self.cell_size - 1) // self.cell_size for v in extent.round())
+            shape = tuple(side + 1 - side % 2 for side in sides)
         else:
             shape = _pair(map_size)
         if shape[0] % 2 == 0 or shape[1] % 2 == 0:
@@ -314,18 +334,27 @@ class EgoNeuralMapMemory(NeuralMapMemory):
         self.register_buffer("heading_steps", steps, persistent=False)
         return shape  # type: ignore[return-value]
 
-    def _locate(self, maps: th.Tensor, side: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
-        """Counter-transform ``maps`` by the step's motion; the cell is always the centre.
+    def _locate(self, memory: dict[str, th.Tensor], side: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
+        """Counter-transform the map by the step's motion; the cell is always the centre.
 
+        :param memory: the state at this step; its ``"residual"`` is updated when ``cell_size > 1``.
         :param side: ``{"ego_motion": [B, 3]}`` and, in the world frame, ``{"heading": [B, 1]}``.
         """
+        maps = memory["map"]
         motion = side[EGO_MOTION_KEY]
         forward, right, turn = motion[:, 0:1].round(), motion[:, 1:2].round(), motion[:, 2].round()
         if self.frame == "world":
             # The step was made facing the previous heading: current heading minus the turn.
             previous = (side[HEADING_KEY][:, 0].round() - turn).long().remainder(4)
             ahead, to_right = self.heading_steps[previous], self.heading_steps[(previous + 1) % 4]
-            maps = counter_transform(maps, forward * ahead + right * to_right)
+            shift = forward * ahead + right * to_right  # maze squares, [B, 2]
+            if self.cell_size > 1:
+                # The offset in the centre cell, in squares from its first square: the map moves a
+                # whole cell when the offset leaves [0, cell_size).
+                offset = memory["residual"] + shift
+                shift = th.div(offset, self.cell_size, rounding_mode="floor")
+                memory["residual"] = offset - shift * self.cell_size
+            maps = counter_transform(maps, shift)
         else:
             # Forward is up (row - 1), right is column + 1, in the frame before the turn.
             maps = counter_transform(maps, th.cat((-forward, right), dim=1), turn)

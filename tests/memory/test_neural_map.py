@@ -56,6 +56,7 @@ MEMORIES = {
     "nmap-controller": (NeuralMapMemory, dict(controller=True, read_layers=2)),
     "ego-world": (EgoNeuralMapMemory, dict()),
     "ego-agent-controller": (EgoNeuralMapMemory, dict(frame="agent", controller=True)),
+    "ego-coarse": (EgoNeuralMapMemory, dict(cell_size=2)),
 }
 
 
@@ -124,7 +125,7 @@ def test_context_weights_sum_to_one_and_read_the_attended_cell() -> None:
 def test_downsampling_maps_maze_cells_evenly_onto_the_map() -> None:
     memory = NeuralMapMemory(5, observation_space=signal_space(15), map_size=8, **SMALL)
     positions = th.stack([th.arange(15.0), th.zeros(15)], dim=1)
-    _, cells = memory._locate(th.zeros(15, 4, 8, 8), {"position": positions})
+    _, cells = memory._locate({"map": th.zeros(15, 4, 8, 8)}, {"position": positions})
     rows = cells[:, 0].tolist()
     assert rows == sorted(rows) and rows[0] == 0 and rows[-1] == 7
     assert set(rows) == set(range(8)), "every map row is used"
@@ -138,9 +139,26 @@ def test_ego_map_in_the_world_frame_follows_a_step_east() -> None:
     maps[0, :, 6, 6] = 1.0  # what the agent wrote where it stood
     # It stepped forward facing east (heading 1, no turn): the written cell is now one column west.
     side = {"ego_motion": th.tensor([[1.0, 0.0, 0.0]]), "heading": th.tensor([[1.0]])}
-    moved, cells = memory._locate(maps, side)
+    moved, cells = memory._locate({"map": maps}, side)
     assert moved[0, 0].nonzero().tolist() == [[6, 5]]
     assert cells.tolist() == [[6, 6]]
+
+
+def test_a_coarse_ego_map_moves_one_cell_per_cell_size_steps() -> None:
+    memory = EgoNeuralMapMemory(5, observation_space=signal_space(), cell_size=2, **SMALL)
+    assert memory.map_shape == (7, 7)  # 2 * 7 - 1 = 13 squares in cells of 2, made odd
+    state = {"map": th.zeros(1, 4, 7, 7), "residual": th.zeros(1, 2)}
+    state["map"][0, :, 3, 3] = 1.0
+    east = {"ego_motion": th.tensor([[1.0, 0.0, 0.0]]), "heading": th.tensor([[1.0]])}
+    maps, _ = memory._locate(state, east)
+    assert maps[0, 0].nonzero().tolist() == [[3, 3]] and state["residual"].tolist() == [[0.0, 1.0]]
+    state["map"] = maps
+    maps, _ = memory._locate(state, east)
+    assert maps[0, 0].nonzero().tolist() == [[3, 2]] and state["residual"].tolist() == [[0.0, 0.0]]
+    west = {"ego_motion": th.tensor([[1.0, 0.0, 0.0]]), "heading": th.tensor([[3.0]])}
+    state["map"] = maps
+    maps, _ = memory._locate(state, west)
+    assert maps[0, 0].nonzero().tolist() == [[3, 3]] and state["residual"].tolist() == [[0.0, 1.0]]
 
 
 # --- exactness ---------------------------------------------------------------------------------
@@ -276,6 +294,8 @@ def test_ego_map_options_are_checked() -> None:
         EgoNeuralMapMemory(5, observation_space=signal_space(), map_size=12)
     with pytest.raises(ValueError, match="unknown frame"):
         EgoNeuralMapMemory(5, observation_space=signal_space(), frame="polar")
+    with pytest.raises(ValueError, match="frame='world'"):
+        EgoNeuralMapMemory(5, observation_space=signal_space(), frame="agent", cell_size=2)
 
 
 def test_side_inputs_are_checked() -> None:
