@@ -63,7 +63,10 @@ def done_cells(folder: Path, kind: str, config: dict[str, Any]) -> set[Cell]:
     done = set()
     for path in folder.glob("*.jsonl"):
         for line in path.read_text(encoding="utf-8").splitlines():
-            record = json.loads(line) if line.strip() else {}
+            try:
+                record = json.loads(line) if line.strip() else {}
+            except json.JSONDecodeError:
+                continue  # the last line of a run killed while writing it: that cell is not done
             if record.get("kind") == kind and record.get("config") == config and "cell" in record:
                 done.add(Cell(**record["cell"]))
     return done

@@ -10,7 +10,7 @@ Run (from the repository root)::
     python benchmarks/regenerate.py                              # raw: benchmarks/results/raw
     python benchmarks/regenerate.py --raw DIR --out DIR          # e.g. on a test fixture
 
-Tables use numpy and the standard library; plots use matplotlib (the ``dev`` extra).
+Intervals come from rliable, plots from matplotlib (both in the ``dev`` extra).
 """
 
 from __future__ import annotations

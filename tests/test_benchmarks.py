@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -115,3 +116,104 @@ def test_readme_gets_the_regenerated_ratios(tmp_path: Path) -> None:
     text = readme.read_text()
     assert "stale" not in text and "MemoryPPO-LSTM / RecurrentPPO-LSTM" in text and text.endswith("end\n")
     assert not regenerate.update_readme(readme, out)  # a second pass changes nothing
+
+
+result_tables = importlib.import_module("result_tables")
+gtrxl_sample_efficiency = importlib.import_module("result_tables.gtrxl_sample_efficiency")
+GTRXL_FIXTURE = Path(__file__).resolve().parent / "fixtures" / "gtrxl_sample_efficiency"
+
+
+def test_bootstrap_intervals_are_deterministic_and_leave_the_global_random_state_alone() -> None:
+    values = [1.0, 2.0, 3.0, 10.0]
+    np.random.seed(123)
+    expected_draw = np.random.random()
+    np.random.seed(123)
+    result_tables._stratified_bootstrap_of.cache_clear()
+    first = result_tables.bootstrap_mean(values)
+    assert np.random.random() == expected_draw  # the caller's global state is restored
+    result_tables.bootstrap_mean([5.0, 7.0, 8.0])  # another interval in between changes nothing
+    result_tables._stratified_bootstrap_of.cache_clear()
+    assert result_tables.bootstrap_mean(values) == first
+    # Pinned: rliable's resampling draws from NumPy's legacy RandomState, whose stream is frozen.
+    assert first == pytest.approx((4.0, 1.5, 8.0))
+    mean, low, high = result_tables.bootstrap_mean(np.linspace(0.0, 1.0, 9))
+    assert mean == pytest.approx(0.5) and low < mean < high
+
+
+def test_bootstrap_of_one_value_constant_values_and_the_iqm() -> None:
+    assert result_tables.bootstrap_mean([3.5]) == (3.5, 3.5, 3.5)
+    assert result_tables.bootstrap_iqm([3.5]) == (3.5, 3.5, 3.5)
+    assert result_tables.bootstrap_mean([2.0, 2.0, 2.0]) == pytest.approx((2.0, 2.0, 2.0))
+    assert result_tables.bootstrap_iqm([2.0, 2.0, 2.0, 2.0]) == pytest.approx((2.0, 2.0, 2.0))
+    assert result_tables.bootstrap_mean([1.0, 3.0]) == pytest.approx((2.0, 1.0, 3.0))
+    # The IQM drops the lowest and highest quarter: the outlier 100 does not move it.
+    iqm, low, high = result_tables.bootstrap_iqm([1, 2, 3, 4, 5, 6, 7, 100])
+    assert iqm == pytest.approx(4.5) and low <= iqm <= high
+    with pytest.raises(ValueError, match="non-empty"):
+        result_tables.bootstrap_mean([])
+
+
+def test_gtrxl_sample_efficiency_regenerates_byte_identically_and_matches_the_committed_tables(tmp_path: Path) -> None:
+    first, second = tmp_path / "first", tmp_path / "second"
+    for out in (first, second):
+        regenerate.regenerate(GTRXL_FIXTURE / "raw", out, ["gtrxl_sample_efficiency"])
+    for name in ("gtrxl_sample_efficiency.md", "gtrxl_sample_efficiency.csv", "gtrxl_sample_efficiency.png"):
+        produced = (first / name).read_bytes()
+        assert produced == (second / name).read_bytes(), f"{name} differs between two regenerations"
+        # A PNG's bytes depend on the matplotlib version: only the text files are committed.
+        if not name.endswith(".png"):
+            assert produced == (GTRXL_FIXTURE / "expected" / name).read_bytes(), (
+                f"{name} differs from tests/fixtures/gtrxl_sample_efficiency/expected/{name}; if the table format changed "
+                "on purpose, regenerate it with benchmarks/regenerate.py --raw tests/fixtures/gtrxl_sample_efficiency/raw "
+                "--tables gtrxl_sample_efficiency --readme ''"
+            )
+
+
+def test_steps_to_threshold() -> None:
+    steps = [2000, 4000, 6000, 8000]
+    assert gtrxl_sample_efficiency.steps_to_threshold(steps, [None, 0.5, 0.95, 1.0]) == 6000  # at the threshold counts
+    assert gtrxl_sample_efficiency.steps_to_threshold(steps, [None, 0.949, 0.9, 0.94]) is None  # never
+    assert gtrxl_sample_efficiency.steps_to_threshold(steps, [None, 0.6, 0.7, 0.8], threshold=0.7) == 6000
+    with pytest.raises(ValueError):
+        gtrxl_sample_efficiency.steps_to_threshold(steps, [0.1])  # a curve's steps and rates pair up
+
+
+def _imaze_verdict(tmp_path: Path, gtrxl_success: dict[int, list[float | None]] | None = None) -> str:
+    """The I-Maze target line of the table built from the fixture, with the GTrXL (GRU) I-Maze curves replaced."""
+    lines = (GTRXL_FIXTURE / "raw" / "gtrxl_sample_efficiency" / "fixture.jsonl").read_text().splitlines()
+    records = [json.loads(line) for line in lines]
+    for record in records:
+        cell = record["cell"]
+        if gtrxl_success and cell["env_id"] == "sb3_memory/IMaze-v0" and cell["policy"] == "GTrXL (GRU)":
+            record["metrics"]["success"] = gtrxl_success[cell["seed"]]
+    folder = tmp_path / "raw" / "gtrxl_sample_efficiency"
+    folder.mkdir(parents=True)
+    (folder / "run.jsonl").write_text("".join(json.dumps(record) + "\n" for record in records))
+    regenerate.regenerate(tmp_path / "raw", tmp_path / "out", ["gtrxl_sample_efficiency"])
+    md = (tmp_path / "out" / "gtrxl_sample_efficiency.md").read_text()
+    (target,) = [line for line in md.splitlines() if line.startswith("Target:")]  # I-Maze only, not CueRecall
+    return target
+
+
+def test_gtrxl_target_is_met_in_under_half_the_lstm_steps(tmp_path: Path) -> None:
+    # The fixture: GTrXL (GRU) reaches 95% at 6,000 and 8,000 steps, the LSTM at 16,000 and 18,000.
+    assert _imaze_verdict(tmp_path).endswith("ratio 0.41, **met**.")
+
+
+@pytest.mark.parametrize(
+    ("gtrxl_success", "verdict"),
+    [
+        # 95% at 10,000 and 12,000 steps: 11,000 / 17,000 = 0.65 of the LSTM's steps.
+        (
+            {seed: [None] + [0.5] * (3 + seed) + [0.96] * (6 - seed) for seed in (0, 1)},
+            "ratio 0.65, **NOT MET**.",
+        ),
+        # Seed 1 never reaches 95%: its budget counts, and the target is not met whatever the ratio.
+        (
+            {0: [None, 0.34375, 0.953125] + [1.0] * 7, 1: [None] + [0.9] * 9},
+            "ratio 0.76, **NOT MET (GTrXL (GRU) did not reach 95% in every seed)**.",
+        ),
+    ],
+)
+def test_gtrxl_target_is_not_met_otherwise(tmp_path: Path, gtrxl_success: dict[int, list[float | None]], verdict: str) -> None:
+    assert _imaze_verdict(tmp_path, gtrxl_success).endswith(verdict)

@@ -1,22 +1,28 @@
 """Helpers every table builder shares: reading raw runs, bootstrap intervals, markdown and CSV.
 
-Nothing here depends on the time of regeneration: bootstrap intervals use a fixed seed, so the same
-raw files always give byte-identical tables.
+Nothing here depends on the time of regeneration: bootstrap intervals (rliable's stratified bootstrap)
+start from a fixed seed in every call, so the same raw files always give byte-identical tables.
 """
 
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import json
-from collections.abc import Iterable, Sequence
+import warnings
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
 
+#: Bootstrap resamples per interval (rliable's ``reps``) and the seed each interval starts from.
 BOOTSTRAP_RESAMPLES = 10_000
 BOOTSTRAP_SEED = 0
+#: Coverage of every interval.
+BOOTSTRAP_CONFIDENCE = 0.95
 #: The line of a table's markdown after which the part the README shows begins.
 README_EXCERPT = "<!-- readme excerpt -->"
 
@@ -34,19 +40,89 @@ def load_records(folder: Path) -> list[tuple[str, dict[str, Any]]]:
     return records
 
 
-def bootstrap_mean(values: Sequence[float]) -> tuple[float, float, float]:
-    """Mean and 95% percentile-bootstrap interval of the mean.
+def _rliable() -> tuple[ModuleType, ModuleType]:
+    """``rliable.library`` and ``rliable.metrics``, imported at the first interval (they pull in arch and statsmodels)."""
+    try:
+        from rliable import library, metrics
+    except ImportError as error:  # pragma: no cover - depends on the environment
+        raise ImportError(
+            "the results tables need rliable for their bootstrap intervals: pip install rliable (the dev extra)"
+        ) from error
+    return library, metrics
 
-    A fresh ``default_rng(0)`` per call keeps every interval independent of what else the table
-    holds (adding a row changes no other row).
 
-    :return: ``(mean, low, high)``.
+def _stratified_bootstrap(values: Sequence[float], statistic: str) -> tuple[float, float, float]:
+    """rliable's ``metrics.<statistic>`` of ``values`` and its 95% percentile interval from rliable's stratified bootstrap.
+
+    The values are the runs (seeds) of one task: rliable's ``(num_runs, num_tasks)`` score matrix with one
+    column, so the stratified bootstrap resamples the runs, :data:`BOOTSTRAP_RESAMPLES` times.
+
+    rliable 1.2 draws the resampled run indices from NumPy's global random state (``np.random.choice``),
+    not from the ``random_state`` it hands to arch; so each call seeds the global state with
+    :data:`BOOTSTRAP_SEED` (and passes a fresh ``RandomState(BOOTSTRAP_SEED)`` for whatever arch draws)
+    and restores the caller's global state afterwards. Every interval thus depends on its own values
+    only: adding a row to a table changes no other row, and a regeneration is byte-identical.
+
+    :return: ``(estimate, low, high)``; a single value is its own interval.
     """
     array = np.asarray(values, dtype=np.float64)
-    rng = np.random.default_rng(BOOTSTRAP_SEED)
-    resampled = array[rng.integers(0, array.size, size=(BOOTSTRAP_RESAMPLES, array.size))].mean(axis=1)
-    low, high = np.percentile(resampled, [2.5, 97.5])
-    return float(array.mean()), float(low), float(high)
+    if array.ndim != 1 or array.size == 0:
+        raise ValueError(f"need a non-empty 1-D sequence of values, got shape {array.shape}")
+    if array.size == 1:
+        value = float(array[0])
+        return value, value, value
+    return _stratified_bootstrap_of(tuple(array.tolist()), statistic)
+
+
+@functools.lru_cache(maxsize=4096)
+def _stratified_bootstrap_of(values: tuple[float, ...], statistic: str) -> tuple[float, float, float]:
+    """The body of :func:`_stratified_bootstrap` for two values or more, memoised.
+
+    The result depends on the values only, and arch resamples in a Python loop (a fraction of a second
+    per interval), so a table regenerated twice in one process pays once.
+    """
+    array = np.asarray(values, dtype=np.float64)
+    library, metrics = _rliable()
+    aggregate: Callable[[np.ndarray], float] = getattr(metrics, statistic)
+    saved = np.random.get_state()
+    try:
+        np.random.seed(BOOTSTRAP_SEED)
+        with warnings.catch_warnings():
+            # arch deprecates the RandomState keyword rliable passes on; the values are the same.
+            warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)
+            points, intervals = library.get_interval_estimates(
+                {"values": array.reshape(-1, 1)},
+                lambda scores: np.array([aggregate(scores)]),
+                method="percentile",
+                reps=BOOTSTRAP_RESAMPLES,
+                confidence_interval_size=BOOTSTRAP_CONFIDENCE,
+                random_state=np.random.RandomState(BOOTSTRAP_SEED),
+            )
+    finally:
+        np.random.set_state(saved)
+    low, high = intervals["values"][:, 0]
+    return float(points["values"][0]), float(low), float(high)
+
+
+def bootstrap_mean(values: Sequence[float]) -> tuple[float, float, float]:
+    """Mean and 95% interval of the mean: rliable's stratified percentile bootstrap over the runs.
+
+    Deterministic: a fresh fixed seed per call (see :func:`_stratified_bootstrap`).
+
+    :return: ``(mean, low, high)``; for a single value, ``(value, value, value)``.
+    """
+    return _stratified_bootstrap(values, "aggregate_mean")
+
+
+def bootstrap_iqm(values: Sequence[float]) -> tuple[float, float, float]:
+    """Interquartile mean (the mean of the middle 50%, rliable's ``aggregate_iqm``) and its 95% interval.
+
+    Deterministic like :func:`bootstrap_mean`. With fewer than four values nothing is trimmed, so the
+    IQM is the mean.
+
+    :return: ``(iqm, low, high)``; for a single value, ``(value, value, value)``.
+    """
+    return _stratified_bootstrap(values, "aggregate_iqm")
 
 
 def distinct(values: Iterable[Any]) -> str:
