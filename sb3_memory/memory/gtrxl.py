@@ -64,6 +64,7 @@ critic's own memory).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, cast
 
 import torch as th
@@ -112,20 +113,29 @@ class GTrXLBlock(nn.Module):
         """The position-wise MLP ``Linear -> ReLU -> Linear`` (no activation on its output)."""
         return F.linear(F.linear(x, self.mlp_in.weight, self.mlp_in.bias).relu_(), self.mlp_out.weight, self.mlp_out.bias)
 
-    def forward(self, e: th.Tensor, memory: th.Tensor, r: th.Tensor, mask: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    def forward(
+        self,
+        e: th.Tensor,
+        memory: th.Tensor,
+        r: th.Tensor,
+        mask: th.Tensor,
+        extend: Callable[[th.Tensor, th.Tensor], th.Tensor] | None = None,
+    ) -> tuple[th.Tensor, th.Tensor]:
         """One block over ``T`` new steps.
 
         :param e: layer inputs of the new steps ``[B, T, d_model]``.
         :param memory: keys and values of the memory slots ``[B, H, mem_len, 2 * d]`` (constants).
         :param r: relative keys ``[H, d, mem_len + T]``.
         :param mask: ``[B, 1, T, mem_len + T]``, additive: 0 where a query reads a key, ``-inf`` where not.
+        :param extend: ``extend(memory, new)`` returns ``[memory, new]`` along the positions; a
+            ``cat`` by default (acting passes :meth:`_AppendBuffers.extend`, which avoids the copy).
         :return: the block's outputs ``[B, T, d_model]`` and the keys and values of all
             ``mem_len + T`` positions ``[B, H, mem_len + T, 2 * d]``.
         """
         # Functional calls on the modules' weights and direct forward() calls: at acting sizes
         # nn.Module.__call__ costs as much as a small tensor op, and a step makes dozens.
         q, kv = self.attention.project(self._norm(self.norm_1, e) if self.prenorm else e)
-        kv = th.cat((memory, kv), dim=2)
+        kv = th.cat((memory, kv), dim=2) if extend is None else extend(memory, kv)
         attended = self.attention.forward(q, kv, r, mask)
         if self.prenorm:
             # relu_ in place: the outputs of the linear layers are not needed by their backward.
@@ -135,6 +145,59 @@ class GTrXLBlock(nn.Module):
             y = self._norm(self.norm_1, e + attended)
             out = self._norm(self.norm_2, y + self._mlp(y))
         return out, kv
+
+
+class _AppendBuffers:
+    """Acting without copying the memory: keys and values live in buffers with room to grow.
+
+    A step's state holds, per layer, a *view* ``buffer[:, :, o : o + mem_len]`` of a buffer
+    ``[B, H, mem_len + SLACK, 2 d]``. The next step writes its keys and values in place at slot
+    ``o + mem_len``, just after the window, attends over the view ``[o, o + mem_len + 1)`` and
+    returns the view ``[o + 1, o + mem_len + 1)`` as the new state: no copy of the memory, which
+    measured a fifth of an acting step as a ``cat`` at 8 envs and ``mem_len=64``. When the buffer is
+    full, the window moves to a new buffer (one copy every ``SLACK`` steps).
+
+    States stay immutable: a slot is written once, only at the buffer's write cursor, and never
+    again, so no window any state can see ever changes. A state that is not the newest view of its
+    buffer (a fork: a second step from an older state), or any tensor that is not such a view
+    (states from ``predict``'s numpy arrays, from the rollout buffer, ...), is concatenated into a
+    new buffer instead.
+    """
+
+    SLACK = 64
+
+    #: The attribute of a buffer tensor that holds its write cursor (the first slot not yet written);
+    #: on the tensor itself, so that it lives and dies with the buffer.
+    CURSOR = "_sb3_memory_append_cursor"
+
+    def __init__(self, mem_len: int) -> None:
+        self.mem_len = mem_len
+
+    def _window_start(self, memory: th.Tensor) -> int | None:
+        """``o`` if ``memory`` is the newest window ``buffer[:, :, o : o + mem_len]`` of a buffer with room left."""
+        base = memory._base
+        cursor = getattr(base, self.CURSOR, None)
+        if cursor is None or base is None or memory.stride() != base.stride() or memory.shape[:2] != base.shape[:2]:
+            return None
+        start, rest = divmod(memory.storage_offset() - base.storage_offset(), base.stride(2))
+        if rest != 0 or start + self.mem_len != cursor or cursor >= base.shape[2]:
+            return None
+        return start
+
+    def extend(self, memory: th.Tensor, new: th.Tensor) -> th.Tensor:
+        """``[memory, new]`` ``[B, H, mem_len + 1, 2 d]`` as a view of a buffer (``new``: one step)."""
+        start = self._window_start(memory)
+        if start is None:
+            batch, heads, _, width = memory.shape
+            buffer = memory.new_empty(batch, heads, self.mem_len + self.SLACK, width)
+            buffer[:, :, : self.mem_len] = memory
+            start = 0
+        else:
+            buffer = cast(th.Tensor, memory._base)
+        end = start + self.mem_len
+        buffer[:, :, end : end + 1] = new
+        setattr(buffer, self.CURSOR, end + 1)
+        return buffer[:, :, start : end + 1]
 
 
 class GTrXLMemory(Memory):
@@ -210,6 +273,7 @@ class GTrXLMemory(Memory):
             for _ in range(self.n_layers)
         )
         self._phi_cache: dict[tuple[int, str, th.dtype], th.Tensor] = {}
+        self._append_buffers = _AppendBuffers(self.mem_len)
 
     def extra_repr(self) -> str:
         return (
@@ -307,9 +371,14 @@ class GTrXLMemory(Memory):
         e = F.linear(x.transpose(0, 1), self.input_projection.weight, self.input_projection.bias)  # [B, T, d_model]
         phi = self._phi(self.mem_len + n_steps, x.device, x.dtype)
         new_kv = []
+        # Acting: a step's keys and values are appended in place after the memory's window (no copy
+        # of the memory per step); see _AppendBuffers. Training and other calls concatenate.
+        acting = n_steps == 1 and return_state and not th.is_grad_enabled()
+        extend = self._append_buffers.extend if acting else None
         for block, memory_kv in zip(cast(list[GTrXLBlock], self.blocks), memory["kv"], strict=True):
             # SG(M): the memory is a constant of the chunk, whatever the caller's state tracks.
-            e, kv = block.forward(e, memory_kv.detach().to(x.dtype), block.attention.relative_keys(phi), mask)
+            memory_kv = memory_kv if acting and memory_kv.dtype == x.dtype else memory_kv.detach().to(x.dtype)
+            e, kv = block.forward(e, memory_kv, block.attention.relative_keys(phi), mask, extend)
             # A view of the last mem_len positions: the next step copies it once, in its cat.
             new_kv.append(kv[:, :, n_steps:])
         y = e.transpose(0, 1)

@@ -370,3 +370,45 @@ def test_feed_forward_ppo_stays_at_chance_on_the_same_task() -> None:
     model.learn(LEARNING_BUDGET)
     mean_return = cast(float, evaluate_policy(model, make_vec_env(CueRecall, n_envs=4, seed=100, env_kwargs=CUE_RECALL), 200)[0])
     assert mean_return <= 0.62
+
+
+# --- acting appends in place (no copy of the memory per step) ------------------------------------
+
+
+def test_acting_appends_in_place_and_every_state_stays_unchanged() -> None:
+    memory = small_memory(mem_len=5)
+    generator = th.Generator().manual_seed(7)
+    n_steps, batch = 2 * memory._append_buffers.SLACK + 9, 3  # the window moves to new buffers twice
+    x = th.randn(n_steps, batch, 3, generator=generator)
+    starts = random_episode_starts(n_steps, batch, 0.05, generator)
+    state = memory.initial_state(batch)
+    kept: list[tuple[Any, list[th.Tensor]]] = []
+    with th.no_grad():
+        outputs = []
+        for t in range(n_steps):
+            y, state = memory(x[t : t + 1], state, starts[t : t + 1])
+            outputs.append(y)
+            kept.append((state, [kv.clone() for kv in state["kv"]]))
+        chunk, chunk_state = memory(x, memory.initial_state(batch), starts)
+    assert float((th.cat(outputs) - chunk).abs().max()) < 1e-5
+    assert all(float((a - b).abs().max()) < 1e-5 for a, b in zip(state["kv"], chunk_state["kv"], strict=True))
+    # No state ever changed after it was returned, though later steps wrote into the same buffers.
+    assert all(th.equal(kv, copy) for step_state, copies in kept for kv, copy in zip(step_state["kv"], copies, strict=True))
+    # Consecutive steps share one buffer: the step wrote in place instead of copying the memory.
+    assert kept[10][0]["kv"][0]._base is kept[11][0]["kv"][0]._base
+
+
+def test_two_steps_from_one_state_do_not_disturb_each_other() -> None:
+    memory = small_memory(mem_len=4)
+    generator = th.Generator().manual_seed(8)
+    state = warm_state(memory, 2, generator)
+    with th.no_grad():
+        _, state = memory(th.randn(1, 2, 3, generator=generator), state, th.zeros(1, 2))  # a view of a buffer
+        x_a, x_b = th.randn(1, 2, 3, generator=generator), th.randn(1, 2, 3, generator=generator)
+        y_a, state_a = memory(x_a, state, th.zeros(1, 2))
+        copy_a = [kv.clone() for kv in state_a["kv"]]
+        y_b, state_b = memory(x_b, state, th.zeros(1, 2))  # a fork: the same state again
+        y_a2, _ = memory(x_a, state, th.zeros(1, 2))
+    assert all(th.equal(kv, copy) for kv, copy in zip(state_a["kv"], copy_a, strict=True))
+    assert th.equal(y_a, y_a2) and not th.equal(y_a, y_b)
+    assert state_b["kv"][0]._base is not state_a["kv"][0]._base
