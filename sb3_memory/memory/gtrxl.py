@@ -179,7 +179,7 @@ class _AppendBuffers:
         cursor = getattr(base, self.CURSOR, None)
         if cursor is None or base is None or memory.stride() != base.stride() or memory.shape[:2] != base.shape[:2]:
             return None
-        start, rest = divmod(memory.storage_offset() - base.storage_offset(), base.stride(2))
+        start, rest = divmod(int(memory.storage_offset()) - int(base.storage_offset()), base.stride(2))
         if rest != 0 or start + self.mem_len != cursor or cursor >= base.shape[2]:
             return None
         return start
