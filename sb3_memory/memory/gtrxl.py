@@ -31,8 +31,8 @@ The state is a dict, batch first:
   attention key (first ``head_dim`` channels) and value (last ``head_dim``) of each of the last
   ``mem_len`` layer inputs, oldest slot first. For GTrXL and TrXL-I these are ``W_K LN(M)`` and
   ``W_V LN(M)`` of the memory ``M`` of layer inputs, for TrXL ``W_K M`` and ``W_V M``. One tensor per
-  layer (not one ``[B, n_layers, ...]``) because a step then writes each memory with one ``cat`` and
-  keeps a view of it, instead of also copying every layer into a stacked tensor;
+  layer (not one ``[B, n_layers, ...]``): while acting each is a view of a buffer that the next
+  step extends in place (:class:`_AppendBuffers`), so a step copies no memory;
 * ``"valid"``: ``[B, mem_len]``, 1 where a slot holds a step of the current episode (the same for
   every layer). Float, because MemoryPPO's ``predict`` turns states into float32 tensors.
 
@@ -53,8 +53,9 @@ Cost (one CPU thread, measured by ``benchmarks/gtrxl_latency.py`` and ``gtrxl_tr
 ``benchmarks/results/gtrxl.md``): with the defaults, an acting step of a MemoryPPO policy with actor
 and critic GTrXLs costs about 5x that of an LSTM-128 policy at 8 envs, and training runs at about a
 fifth of MemoryPPO-LSTM's fps. Acting is bound by the count of small tensor ops (about 37 per block, 7
-per GRU gate) and by the copy of each layer's memory that a step writes (its state is never changed
-in place); training by the matmuls, 60% of whose FLOPs are the GRU gates'.
+per GRU gate); a ``cat`` of each layer's memory per step cost a fifth of a step until steps
+appended in place (:class:`_AppendBuffers`). Training is bound by the matmuls, 60% of whose FLOPs
+are the GRU gates'.
 
 Storage: ``2 * n_layers * mem_len * n_heads * head_dim + mem_len`` floats per env and memory; with
 the defaults 32,832 floats = 131 kB. MemoryPPO keeps states only at chunk starts, so a rollout
