@@ -13,7 +13,7 @@ $(STAMP): setup.cfg pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet "$(TORCH)"
-	$(BIN)/python -m pip install --quiet -e ".[dev,mujoco,metaworld,highway]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,mujoco,metaworld,highway,zoo]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -25,7 +25,7 @@ test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
 
 demo: $(STAMP)
-	$(BIN)/python -m sb3_memory.demo
+	$(BIN)/sb3-memory train --env sb3_memory/CueRecall-v0 --policy MlpGruPolicy --baseline --out runs/demo --overwrite
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/ppo_throughput.py

@@ -13,7 +13,7 @@ classes are not defined; here ``policy_kwargs`` is a plain dict and may hold cla
 import sb3_memory  # noqa: F401  (registers the sb3_memory/<Name>-v0 envs)
 
 hyperparams = {
-    # The settings of `python -m sb3_memory.demo` (CueRecall: report a cue eight steps later).
+    # The settings of `make demo` (CueRecall: report a cue eight steps later).
     "sb3_memory/CueRecall-v0": dict(
         n_envs=8,
         n_timesteps=40_000,

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from typing import Any, SupportsInt
 
 import numpy as np
+from gymnasium import error as gym_error
 from gymnasium import spaces
 from numpy.typing import ArrayLike
 
@@ -192,7 +193,7 @@ class MultiReacher(TaskEnv[np.ndarray, np.ndarray]):
 
         try:
             from gymnasium.envs.mujoco.reacher_v5 import ReacherEnv
-        except ImportError as error:  # mujoco, or imageio which gymnasium's MuJoCo envs import
+        except (ImportError, gym_error.DependencyNotInstalled) as error:  # gymnasium raises the latter without mujoco
             raise ImportError(f"MultiReacher needs MuJoCo ({error}): pip install sb3-memory[mujoco]") from error
         import mujoco  # the module itself is not kept: an attribute would make the env unpicklable
 
