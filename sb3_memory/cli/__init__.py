@@ -1,0 +1,200 @@
+"""The ``sb3-memory`` command: train and evaluate memory policies, run the benchmark tables.
+
+``sb3-memory train --env sb3_memory/CueRecall-v0 --baseline`` trains :class:`~sb3_memory.MemoryPPO`
+with the env's shipped hyperparameters (:mod:`sb3_memory.hyperparams`), beside feed-forward PPO,
+and writes a run folder:
+
+* ``model.zip`` (and ``baseline_ppo.zip``) — the final models, each saved atomically;
+* ``checkpoints/`` — periodic checkpoints; ``tensorboard/`` — SB3's logs and the memory scalars;
+* ``learning_curve.csv`` / ``learning_curve.png`` — episode return and success against env steps;
+* ``config.yml`` — the env, seed and hyperparameters, which ``evaluate`` reads back.
+
+``sb3-memory evaluate RUN/model.zip --test-split``, ``sb3-memory bench --list`` and
+``sb3-memory regenerate`` do the rest; ``sb3-memory COMMAND --help`` shows each one's options.
+
+This module holds the argument parser and :func:`main`; each command lives in its own module:
+:mod:`~sb3_memory.cli.train` (with :mod:`~sb3_memory.cli.curve`), :mod:`~sb3_memory.cli.evaluate`,
+:mod:`~sb3_memory.cli.bench`, and :mod:`~sb3_memory.cli.common` for what they share.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import textwrap
+from collections.abc import Sequence
+
+from sb3_memory.cli.bench import bench_tables, cmd_bench, cmd_regenerate, find_benchmarks, supports_full
+from sb3_memory.cli.common import EVAL_SEED_OFFSET, EnvSource, UsageError, resolve_policy, task_env_ids
+from sb3_memory.cli.curve import LearningCurve, binned_means, plot_curves, write_curve_csv
+from sb3_memory.cli.evaluate import Score, cmd_evaluate, evaluate_model, load_model
+from sb3_memory.cli.train import TrainSetting, cmd_train, resolve_train_setting, save_atomically
+from sb3_memory.envs import ENV_IDS
+from sb3_memory.hyperparams import HyperparameterError
+
+__all__ = [
+    "EVAL_SEED_OFFSET",
+    "EnvSource",
+    "LearningCurve",
+    "Score",
+    "TrainSetting",
+    "UsageError",
+    "bench_tables",
+    "binned_means",
+    "build_parser",
+    "cmd_bench",
+    "cmd_evaluate",
+    "cmd_regenerate",
+    "cmd_train",
+    "evaluate_model",
+    "find_benchmarks",
+    "load_model",
+    "main",
+    "plot_curves",
+    "resolve_policy",
+    "resolve_train_setting",
+    "save_atomically",
+    "supports_full",
+    "task_env_ids",
+    "write_curve_csv",
+]
+
+
+def _formatter(prog: str) -> argparse.HelpFormatter:
+    return argparse.RawDescriptionHelpFormatter(prog, max_help_position=32)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``sb3-memory`` argument parser, one subcommand each for train, evaluate, bench and regenerate."""
+    parser = argparse.ArgumentParser(
+        prog="sb3-memory",
+        description="Train and evaluate memory-based (meta-)RL policies of sb3-memory, and run its benchmark tables.",
+        epilog="Start with: sb3-memory train --env sb3_memory/CueRecall-v0 --baseline\n"
+        "Each command has its own help: sb3-memory train --help",
+        formatter_class=_formatter,
+    )
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    train = commands.add_parser(
+        "train",
+        help="train MemoryPPO on an env, optionally beside feed-forward PPO",
+        formatter_class=_formatter,
+        description="Train MemoryPPO on an env with its shipped hyperparameters (sb3_memory/hyperparams/<Name>.yml),\n"
+        "with a progress bar, TensorBoard logs, checkpoints and a learning curve, then print the score.\n\n"
+        "example:\n"
+        "  sb3-memory train --env sb3_memory/CueRecall-v0 --policy MlpGruPolicy --baseline\n"
+        "  sb3-memory train --env sb3_memory/MontyHall-v0 --meta-trials 4 --timesteps 30000 --out runs/monty\n"
+        + "\n"
+        + textwrap.fill(
+            f"envs: {', '.join(ENV_IDS)}, metaworld/<env> (Meta-World ML1), metaworld/ML10, highway-env ids "
+            "(highway-fast-v0) or any gymnasium id (CartPole-v1)",
+            width=100,
+        ),
+    )
+    train.add_argument("--env", required=True, metavar="ID", help="env id, e.g. sb3_memory/CueRecall-v0")
+    train.add_argument(
+        "--policy", metavar="NAME", help="MemoryPPO policy (default: the hyperparameter file's, e.g. MlpGruPolicy)"
+    )
+    train.add_argument(
+        "--meta-trials",
+        type=_non_negative,
+        metavar="K",
+        help="RL² meta-episodes of K trials on one hidden task (MetaEpisode); 0 turns off the file's",
+    )
+    train.add_argument("--timesteps", type=_positive, metavar="N", help="training budget in env steps (default: the file's)")
+    train.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    train.add_argument("--n-envs", type=_positive, metavar="E", help="envs stepped side by side (default: the file's)")
+    train.add_argument("--out", metavar="DIR", help="run folder (default runs/<env>__<policy>__<seed>__<time>)")
+    train.add_argument("--hparams", metavar="FILE.yml", help="YAML mapping whose keys override the shipped hyperparameters")
+    train.add_argument("--baseline", action="store_true", help="also train feed-forward PPO with the same budget and seed")
+    train.add_argument("--eval-episodes", type=_positive, default=100, metavar="N", help="episodes of the final score (100)")
+    train.add_argument("--checkpoint-freq", type=_positive, metavar="STEPS", help="env steps between checkpoints (budget / 4)")
+    train.add_argument("--device", default="cpu", help="torch device: cpu (default), cuda or auto")
+    train.add_argument("--threads", type=_positive, default=1, help="torch threads (default 1)")
+    train.add_argument("--progress-bar", action=argparse.BooleanOptionalAction, default=True, help="show a progress bar")
+    train.add_argument("--overwrite", action="store_true", help="write into an --out folder that already holds files")
+    train.set_defaults(handler=cmd_train)
+
+    evaluate = commands.add_parser(
+        "evaluate",
+        help="score a trained model with deterministic actions",
+        formatter_class=_formatter,
+        description="Score a model that train saved: mean return and success rate with deterministic actions,\n"
+        "per trial for meta-episodes (the thesis's adaptation tables). The env, its options and the\n"
+        "meta-episode setting are read from the config.yml beside the model unless given.\n\n"
+        "example:\n"
+        "  sb3-memory evaluate runs/cue/model.zip --episodes 200\n"
+        "  sb3-memory evaluate runs/monty/model.zip --test-split --meta-trials 4",
+    )
+    evaluate.add_argument("model", metavar="MODEL", help="a model.zip (or checkpoint) written by sb3-memory train")
+    evaluate.add_argument("--env", metavar="ID", help="env id (default: the run's config.yml)")
+    evaluate.add_argument("--episodes", type=_positive, default=100, metavar="N", help="episodes or meta-episodes (100)")
+    evaluate.add_argument("--test-split", action="store_true", help="play the env's held-out tasks")
+    evaluate.add_argument("--meta-trials", type=_non_negative, metavar="K", help="trials per meta-episode (default: the run's)")
+    evaluate.add_argument("--seed", type=int, help="seed of the episodes and task draws (default: those of train's score)")
+    evaluate.add_argument("--device", default="cpu", help="torch device (default cpu)")
+    evaluate.set_defaults(handler=cmd_evaluate)
+
+    bench = commands.add_parser(
+        "bench",
+        help="run the benchmark scripts of a results table",
+        formatter_class=_formatter,
+        description="Run the scripts of one results table (benchmarks/<script>.py, in a clone of the repository);\n"
+        "they append raw results that regenerate turns into the table. Further options go to the scripts.\n\n"
+        "example:\n"
+        "  sb3-memory bench --list\n"
+        "  sb3-memory bench env_speed --quick\n"
+        "  sb3-memory bench ppo_throughput --reps 5",
+    )
+    bench.add_argument("table", nargs="?", metavar="TABLE", help="a table name (see --list)")
+    budget = bench.add_mutually_exclusive_group()
+    budget.add_argument("--quick", action="store_true", help="the budget that finishes in minutes on 2 CPU cores")
+    budget.add_argument("--full", action="store_true", help="the thesis's scale, where a script has one")
+    bench.add_argument("--list", action="store_true", help="list the tables and exit")
+    bench.set_defaults(handler=cmd_bench)
+
+    regenerate = commands.add_parser(
+        "regenerate",
+        help="rebuild every results table (and the README's excerpts) from the raw results",
+        formatter_class=_formatter,
+        description="Run benchmarks/regenerate.py: rebuild benchmarks/results/<table>.md/.csv/.png from the raw\n"
+        "results only; further options go to it.\n\n"
+        "example:\n"
+        "  sb3-memory regenerate\n"
+        "  sb3-memory regenerate --tables env_speed",
+    )
+    regenerate.set_defaults(handler=cmd_regenerate)
+    return parser
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text}")
+    return value
+
+
+def _non_negative(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}")
+    return value
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``sb3-memory`` command; return its exit status (2 for a command line that cannot run).
+
+    :param argv: the arguments (default ``sys.argv[1:]``).
+    """
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    if extra and args.command not in ("bench", "regenerate"):
+        parser.error(f"unrecognized arguments: {' '.join(extra)} (sb3-memory {args.command} --help lists the options)")
+    try:
+        return int(args.handler(args, extra))
+    except (UsageError, HyperparameterError) as error:
+        print(f"sb3-memory {args.command}: error: {error}", file=sys.stderr)
+        return 2
