@@ -50,7 +50,7 @@ def final_success(success: list[float | None]) -> float:
 
 
 def _plot(path: Path, curves: dict[str, dict[str, list[dict[str, Any]]]]) -> None:
-    """One panel per env: mean success over seeds per memory, the band between the lowest and highest seed."""
+    """One panel per env: mean success over seeds per memory (thick) and each seed (thin)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -64,8 +64,10 @@ def _plot(path: Path, curves: dict[str, dict[str, list[dict[str, Any]]]]) -> Non
             length = min(len(r["metrics"]["window_end"]) for r in runs)
             steps = np.asarray(runs[0]["metrics"]["window_end"][:length])
             rates = np.asarray([[rate or 0.0 for rate in r["metrics"]["success"][:length]] for r in runs])
-            (line,) = axis.plot(steps, rates.mean(axis=0), label=f"{name} ({len(runs)} seeds)")
-            axis.fill_between(steps, rates.min(axis=0), rates.max(axis=0), color=line.get_color(), alpha=0.15, linewidth=0)
+            (line,) = axis.plot(steps, rates.mean(axis=0), label=f"{name} ({len(runs)} seeds)", linewidth=2)
+            # Each seed thin: the curves are bimodal (a seed solves the task or never finds the goal).
+            for seed_rates in rates:
+                axis.plot(steps, seed_rates, color=line.get_color(), alpha=0.3, linewidth=0.8)
         axis.axhline(THRESHOLD, color="grey", linestyle=":", linewidth=1)
         axis.set_title(env_id)
         axis.set_xlabel("env steps")
