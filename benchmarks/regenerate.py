@@ -83,6 +83,8 @@ def update_readme(readme: Path, out: Path) -> bool:
             continue
         section = body.split(README_EXCERPT, 1)[1].strip()
         relative = table.resolve().relative_to(readme.resolve().parent)
+        # A table's plot is linked next to the table; from the README it lies in the table's folder.
+        section = section.replace(f"]({name}.png)", f"]({relative.parent / (name + '.png')})")
         snippet = (
             f"{section}\n\nThe whole table, with its setting and machine: [`{relative}`]({relative}), regenerated from raw runs."
         )
