@@ -145,7 +145,7 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="4,096 steps per run, 48 evaluation episodes (a few minutes)")
-    parser.add_argument("--timesteps", type=int, default=150_000, help="env steps per run (default 150,000)")
+    parser.add_argument("--timesteps", type=int, default=400_000, help="env steps per run (default 400,000)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--agents", nargs="+", default=list(AGENTS), choices=list(AGENTS))
     parser.add_argument("--workers", type=int, default=2, help="parallel processes (default 2, one per core)")
