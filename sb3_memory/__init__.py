@@ -20,7 +20,7 @@ from sb3_memory.policies import (
 )
 from sb3_memory.ppo import MemoryPPO
 from sb3_memory.tasks import HighwayTasks, MetaWorldTasks, TaskDistribution, TaskEnvTasks
-from sb3_memory.wrappers import MetaEpisode
+from sb3_memory.wrappers import MetaEpisode, OdometryNoise
 
 __version__ = "0.1.0"
 
@@ -48,6 +48,7 @@ __all__ = [
     "MultiInputLstmPolicy",
     "NeuralMapMemory",
     "NeuralMapPolicy",
+    "OdometryNoise",
     "TaskDistribution",
     "TaskEnvTasks",
     "__version__",
