@@ -100,7 +100,7 @@ def build_neural_map_goal_search(raw: Path, out: Path) -> list[Path]:
         if index == 0:
             lines += [README_EXCERPT, ""]
         rows = []
-        means: dict[str, float] = {}
+        test_totals: dict[str, tuple[float, float, float]] = {}  # agent -> (mean, low, high)
         for name in ordered(by_agent, AGENTS):
             group = by_agent[name]
             row = [name, str(len(group))]
@@ -112,21 +112,31 @@ def build_neural_map_goal_search(raw: Path, out: Path) -> list[Path]:
                         mean, low, high = bootstrap_mean(values)
                         csv_rows.append([budget, name, split, label, len(values), number(mean), number(low), number(high)])
                         if split == "test" and sizes is None:
-                            means[name] = mean
+                            test_totals[name] = (mean, low, high)
             thesis = THESIS_TABLE_2_1.get(name)
             row.append("" if thesis is None else f"{thesis[2]:g} / {thesis[5]:g}")
             rows.append(row)
         header = ["agent", "seeds"] + [f"{split} {label}" for split in ("train", "test") for label, _ in SIZE_GROUPS]
         lines += markdown_table([*header, "thesis train / test total"], rows, "lrrrrrrrr")
         lines.append("")
-        if "LSTM" in means:
+        if "LSTM" in test_totals:
+            lstm = test_totals["LSTM"]
             for name in ("Neural Map + GRU (8x8)", "Neural Map + GRU (15x15)"):
-                if name in means:
-                    verdict = "met" if means[name] > means["LSTM"] else "NOT MET"
+                if name in test_totals:
+                    nmap = test_totals[name]
+                    # Met only when the intervals separate; a higher mean inside overlapping intervals is not a win.
+                    if nmap[1] > lstm[2]:
+                        verdict = "met"
+                    elif nmap[0] > lstm[0]:
+                        verdict = "NOT MET (a higher mean, but the 95% intervals overlap)"
+                    else:
+                        verdict = "NOT MET"
                     lines.append(
-                        f"Target: {name} beats the LSTM on test mazes at equal env steps: {100 * means[name]:.1f}% vs "
-                        f"{100 * means['LSTM']:.1f}%, **{verdict}** (read the intervals above)."
+                        f"Target: {name} beats the LSTM on test mazes at equal env steps: {100 * nmap[0]:.1f}% vs "
+                        f"{100 * lstm[0]:.1f}%, **{verdict}**."
                     )
+            if "Random" in test_totals and all(v[0] <= test_totals["Random"][0] for k, v in test_totals.items() if k != "Random"):
+                lines.append("No trained agent beats uniform random actions at this budget.")
             lines.append("")
     md_path, csv_path = out / f"{table}.md", out / f"{table}.csv"
     write_text(md_path, "\n".join(lines))
