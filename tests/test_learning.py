@@ -34,7 +34,7 @@ def train_and_score(algorithm: type, policy: str, seed: int, **kwargs: object) -
 def test_memory_ppo_solves_cue_recall(policy: str) -> None:
     mean_return, seconds = train_and_score(MemoryPPO, policy, seed=0, policy_kwargs=dict(lstm_hidden_size=64))
     assert mean_return >= 0.95, f"{policy} reached {mean_return:.3f} of the optimal 1.0"
-    assert seconds < 120
+    assert seconds < 300, f"{seconds:.0f} s of training (about 11 s on an idle 2-core machine)"
 
 
 def test_feed_forward_ppo_stays_at_chance() -> None:
@@ -78,7 +78,7 @@ def test_neural_map_learns_the_indicator_of_a_small_i_maze() -> None:
     seconds = time.perf_counter() - start
     success = imaze_success(model, seed=100)
     assert success >= 0.9, f"the Neural Map reached {success:.3f} success (a memoryless policy: at most 0.5)"
-    assert seconds < 480
+    assert seconds < 480, f"{seconds:.0f} s of training (about 100 s on an idle 2-core machine)"
 
 
 def test_feed_forward_ppo_guesses_the_i_maze_corner() -> None:

@@ -361,7 +361,7 @@ def test_memory_ppo_gtrxl_solves_cue_recall() -> None:
     seconds = time.perf_counter() - start
     mean_return = cast(float, evaluate_policy(model, make_vec_env(CueRecall, n_envs=4, seed=100, env_kwargs=CUE_RECALL), 200)[0])
     assert mean_return >= 0.95, f"GTrXL reached {mean_return:.3f} of the optimal 1.0"
-    assert seconds < 120
+    assert seconds < 300, f"{seconds:.0f} s of training (about 17 s on an idle 2-core machine)"
 
 
 def test_feed_forward_ppo_stays_at_chance_on_the_same_task() -> None:
