@@ -4,7 +4,9 @@ Table ``neural_map_doom`` (raw results in ``results/raw/neural_map_doom/``). Eve
 task x agent x seed trains ``MemoryPPO`` on ``IndicatorMaze``, ``RepeatingMaze`` or
 ``MinotaurMaze`` (position signals on, maze sizes 4-6, the ray-cast RGB-D row of
 :mod:`sb3_memory.envs.doom_mazes` instead of ViZDoom frames), then evaluates with sampled actions on
-the held-out test mazes and records per episode the maze size, the success and the return.
+the held-out test mazes and records per episode the maze size, the success and the return. The
+Indicator agents also play the test mazes without towers, for the backtracking score of Table 2.4
+(the share of the maze's cells visited by the horizon).
 
 Agents (shared memories, as the thesis's actor-critic shares one network):
 
@@ -64,27 +66,32 @@ class Config:
     device: str = "cpu"
 
 
-def _make_env(env_id: str, settings: Config, split: str, sigma: float | None) -> Any:
+def _make_env(env_id: str, settings: Config, split: str, sigma: float | None, towers: bool = True) -> Any:
     import gymnasium as gym
 
     from sb3_memory.wrappers import OdometryNoise
 
-    env = gym.make(env_id, maze_sizes=settings.maze_sizes, position_signals=True, split=split)
+    env = gym.make(env_id, maze_sizes=settings.maze_sizes, position_signals=True, split=split, towers=towers)
     return env if sigma is None else OdometryNoise(env, sigma)
 
 
-def _evaluate(model: Any, env_id: str, settings: Config, sigma: float | None, seed: int) -> dict[str, list[float]]:
-    """Maze size, success and return of ``eval_episodes`` test-split episodes (sampled actions)."""
+def _evaluate(
+    model: Any, env_id: str, settings: Config, sigma: float | None, seed: int, towers: bool = True
+) -> dict[str, list[float]]:
+    """Maze size, success, return and visited fraction of ``eval_episodes`` test-split episodes (sampled actions).
+
+    :param towers: False plays the mazes without towers (the backtracking experiment, Table 2.4).
+    """
     import numpy as np
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     n_envs = settings.n_envs
-    env = DummyVecEnv([lambda: _make_env(env_id, settings, "test", sigma)] * n_envs)
+    env = DummyVecEnv([lambda: _make_env(env_id, settings, "test", sigma, towers)] * n_envs)
     env.seed(seed)
     obs = env.reset()
     state, starts = None, np.ones(n_envs, dtype=bool)
     returns = np.zeros(n_envs)
-    result: dict[str, list[float]] = {"maze_size": [], "success": [], "return": []}
+    result: dict[str, list[float]] = {"maze_size": [], "success": [], "return": [], "visited_fraction": []}
     while len(result["success"]) < settings.eval_episodes:
         actions, state = model.predict(obs, state, starts, deterministic=False)
         obs, rewards, dones, infos = env.step(actions)
@@ -94,6 +101,7 @@ def _evaluate(model: Any, env_id: str, settings: Config, sigma: float | None, se
             result["maze_size"].append(float(infos[i]["maze_size"]))
             result["success"].append(float(infos[i]["success"]))
             result["return"].append(float(returns[i]))
+            result["visited_fraction"].append(float(infos[i]["visited_fraction"]))
             returns[i] = 0.0
     env.close()
     return {key: values[: settings.eval_episodes] for key, values in result.items()}
@@ -130,8 +138,12 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
     model.learn(cell.budget)
     fps = model.num_timesteps / (time.perf_counter() - start)
     env.close()
-    test = _evaluate(model, cell.env_id, settings, sigma, seed=10_000 + cell.seed)
-    return {"policy_name": policy, "policy_kwargs": policy_kwargs, "sigma": sigma, "fps": fps, "test": test}
+    metrics = {"policy_name": policy, "policy_kwargs": policy_kwargs, "sigma": sigma, "fps": fps}
+    metrics["test"] = _evaluate(model, cell.env_id, settings, sigma, seed=10_000 + cell.seed)
+    if "IndicatorMaze" in cell.env_id:
+        # Backtracking (thesis §2.5.6): the Indicator agent in the test mazes without towers.
+        metrics["no_towers"] = _evaluate(model, cell.env_id, settings, sigma, seed=20_000 + cell.seed, towers=False)
+    return metrics
 
 
 def main(argv: Sequence[str] | None = None) -> None:

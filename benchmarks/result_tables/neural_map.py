@@ -260,6 +260,43 @@ def _per_seed(records: list[dict[str, Any]], metric: str, size: int) -> list[flo
     return values
 
 
+#: Thesis Table 2.4: visitation score (% of the maze explored, Indicator without goals, test mazes).
+THESIS_VISITATION = {"Controller NMap": 71.6, "Controller Ego-NMap": 77.6, "LSTM": 68.5}
+
+
+def _visitation_table(by_agent: dict[str, list[dict[str, Any]]], budget: str, csv_rows: list[list[Any]]) -> list[str]:
+    """Table 2.4's rows: the mean visited share of the maze by the horizon, without towers."""
+    rows = []
+    for agent in ordered(by_agent, DOOM_AGENTS):
+        values = [
+            100 * float(np.mean(r["metrics"]["no_towers"]["visited_fraction"]))
+            for r in by_agent[agent]
+            if "no_towers" in r["metrics"]
+        ]
+        if not values:
+            continue
+        mean, low, high = bootstrap_mean(values)
+        thesis = THESIS_VISITATION.get(agent)
+        rows.append([agent, str(len(values)), f"{mean:.1f} [{low:.1f}, {high:.1f}]", "" if thesis is None else f"{thesis:g}"])
+        csv_rows.append(
+            [
+                budget,
+                "IndicatorMaze (no towers)",
+                "visitation",
+                agent,
+                "all",
+                len(values),
+                number(mean),
+                number(low),
+                number(high),
+            ]
+        )
+    if not rows:
+        return []
+    header = ["agent", "seeds", "visited % of the maze by the horizon", "thesis Table 2.4"]
+    return ["### IndicatorMaze without towers: backtracking visitation score", "", *markdown_table(header, rows, "lrrr"), ""]
+
+
 def build_neural_map_doom(raw: Path, out: Path) -> list[Path]:
     """``neural_map_doom.md`` and ``.csv`` from ``raw/neural_map_doom/*.jsonl``."""
     table = "neural_map_doom"
@@ -322,6 +359,7 @@ def build_neural_map_doom(raw: Path, out: Path) -> list[Path]:
                 lines += [f"### {task}: {metric}", ""]
                 lines += markdown_table(header, rows, "l" + "r" * (1 + 2 * len(sizes)))
                 lines.append("")
+        lines += _visitation_table(by_task.get("IndicatorMaze", {}), budget, csv_rows)
     md_path, csv_path = out / f"{table}.md", out / f"{table}.csv"
     write_text(md_path, "\n".join(lines))
     columns = ["budget", "task", "metric", "agent", "maze_size", "seeds", "mean", "low", "high"]

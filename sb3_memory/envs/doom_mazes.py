@@ -149,6 +149,9 @@ class DoomMaze(TaskEnv[Any, np.int64]):
     :param horizon_per_cell: steps per maze cell when ``horizon`` is None (None: the task's default).
     :param n_test_mazes: held-out mazes per size (the thesis: 10).
     :param position_signals: add ``position``, ``heading`` and ``ego_motion`` to the observation.
+    :param towers: False leaves the towers out (nothing ends an episode before the horizon): the
+        maze of the backtracking experiment (thesis §2.5.6, Table 2.4), whose score is
+        ``info["visited_fraction"]`` at the horizon.
     :param split: ``"train"`` or ``"test"``; :param resample_task: see :class:`TaskEnv`.
     :param render_mode: None or ``"rgb_array"`` (a top-down view, never shown to the agent).
     """
@@ -168,6 +171,7 @@ class DoomMaze(TaskEnv[Any, np.int64]):
         n_test_mazes: int = 10,
         position_signals: bool = False,
         *,
+        towers: bool = True,
         split: str = "train",
         resample_task: bool = True,
         render_mode: str | None = None,
@@ -193,6 +197,7 @@ class DoomMaze(TaskEnv[Any, np.int64]):
         self.horizon_per_cell = self.default_horizon_per_cell if horizon_per_cell is None else int(horizon_per_cell)
         self.n_test_mazes = int(n_test_mazes)
         self.position_signals = bool(position_signals)
+        self.towers = bool(towers)
 
         self._angles = ray_angles(self.n_rays, self.fov)
         side = 2 * max(sizes) + 1
@@ -303,8 +308,9 @@ class DoomMaze(TaskEnv[Any, np.int64]):
         walls = np.asarray(task.walls, dtype=bool)
         self._walls = walls
         self._towers = np.zeros(walls.shape, dtype=np.int8)
-        self._towers[task.red] = RED_TOWER
-        self._towers[task.green] = GREEN_TOWER
+        if self.towers:
+            self._towers[task.red] = RED_TOWER
+            self._towers[task.green] = GREEN_TOWER
         grid = walls.astype(np.int8)
         grid[task.torch] = TORCH
         grid += self._towers

@@ -357,3 +357,19 @@ def test_bad_action_raises() -> None:
     env.reset(seed=0)
     with pytest.raises(ValueError, match="action"):
         env.step(3)
+
+
+def test_without_towers_nothing_ends_an_episode_before_the_horizon() -> None:
+    from sb3_memory.envs import IndicatorMaze
+
+    env = IndicatorMaze(maze_sizes=(4,), towers=False, horizon=60)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    for step in range(60):
+        _, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert reward == 0.0 and not terminated and not info["success"]
+    assert truncated and 0.0 < info["visited_fraction"] <= 1.0
+    # The same task with towers: the towers are drawn in the first-person view, without them they are not.
+    with_towers = IndicatorMaze(maze_sizes=(4,), horizon=60)
+    with_towers.reset(seed=0)
+    assert not (env._towers != 0).any() and (with_towers._towers != 0).sum() == 2
