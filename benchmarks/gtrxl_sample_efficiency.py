@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from common import RAW
-from harness import Cell, grid, run_grid
+from harness import Cell, grid, memory_ppo, run_grid
 
 TABLE = "gtrxl_sample_efficiency"
 
@@ -81,7 +81,6 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
     from stable_baselines3.common.env_util import make_vec_env
 
     import sb3_memory.envs  # noqa: F401  (registers the ids)
-    from sb3_memory import MemoryPPO
 
     settings = Config(**config)
     policy, policy_kwargs = POLICIES[cell.policy]
@@ -108,20 +107,7 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
                 self._current = []
             return True
 
-    model = MemoryPPO(
-        policy,
-        env,
-        n_steps=settings.n_steps,
-        batch_size=settings.batch_size,
-        seq_len=settings.seq_len,
-        n_epochs=settings.n_epochs,
-        learning_rate=settings.learning_rate,
-        ent_coef=settings.ent_coef,
-        gamma=settings.gamma,
-        policy_kwargs=policy_kwargs,
-        seed=cell.seed,
-        device=settings.device,
-    )
+    model = memory_ppo(policy, env, settings, policy_kwargs, cell.seed)
     curve = SuccessCurve()
     start = time.perf_counter()
     model.learn(cell.budget, callback=curve)

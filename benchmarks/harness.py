@@ -54,6 +54,18 @@ def grid(env_ids: Iterable[str], policies: Iterable[str], seeds: Iterable[int], 
     return cells
 
 
+#: The PPO settings a table's config dataclass holds and MemoryPPO takes under the same names.
+PPO_SETTINGS = ("n_steps", "batch_size", "seq_len", "n_epochs", "learning_rate", "ent_coef", "gamma", "device")
+
+
+def memory_ppo(policy: str, env: Any, settings: Any, policy_kwargs: dict[str, Any], seed: int) -> Any:
+    """``MemoryPPO(policy, env)`` with the :data:`PPO_SETTINGS` that the dataclass ``settings`` has."""
+    from sb3_memory import MemoryPPO
+
+    kwargs = {name: getattr(settings, name) for name in PPO_SETTINGS if hasattr(settings, name)}
+    return MemoryPPO(policy, env, policy_kwargs=policy_kwargs, seed=seed, **kwargs)
+
+
 def _key(cell: dict[str, Any], config: dict[str, Any]) -> str:
     return json.dumps({"cell": cell, "config": config}, sort_keys=True)
 

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from common import RAW
-from harness import Cell, grid, run_grid
+from harness import Cell, grid, memory_ppo, run_grid
 
 TABLE = "neural_map_doom"
 TASKS = ("sb3_memory/IndicatorMaze-v0", "sb3_memory/RepeatingMaze-v0", "sb3_memory/MinotaurMaze-v0")
@@ -114,26 +114,12 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
     import sb3_memory.envs  # noqa: F401  (registers the ids)
-    from sb3_memory import MemoryPPO
 
     settings = Config(**{**config, "maze_sizes": tuple(config["maze_sizes"])})
     policy, policy_kwargs, sigma = AGENTS[cell.policy]
     env = VecMonitor(DummyVecEnv([lambda: _make_env(cell.env_id, settings, "train", sigma)] * settings.n_envs))
     env.seed(cell.seed)
-    model = MemoryPPO(
-        policy,
-        env,
-        n_steps=settings.n_steps,
-        batch_size=settings.batch_size,
-        seq_len=settings.seq_len,
-        n_epochs=settings.n_epochs,
-        learning_rate=settings.learning_rate,
-        ent_coef=settings.ent_coef,
-        gamma=settings.gamma,
-        policy_kwargs=policy_kwargs,
-        seed=cell.seed,
-        device=settings.device,
-    )
+    model = memory_ppo(policy, env, settings, policy_kwargs, cell.seed)
     start = time.perf_counter()
     model.learn(cell.budget)
     fps = model.num_timesteps / (time.perf_counter() - start)

@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from common import RAW
-from harness import Cell, grid, run_grid
+from harness import Cell, grid, memory_ppo, run_grid
 
 TABLE = "neural_map_goal_search"
 ENV_ID = "sb3_memory/GoalSearch-v0"
@@ -109,7 +109,6 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
     from stable_baselines3.common.env_util import make_vec_env
 
     import sb3_memory.envs  # noqa: F401  (registers the ids)
-    from sb3_memory import MemoryPPO
 
     settings = Config(**config)
     policy, policy_kwargs = AGENTS[cell.policy]
@@ -117,20 +116,7 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
     model = None
     if policy:
         env = make_vec_env(ENV_ID, n_envs=settings.n_envs, seed=cell.seed, env_kwargs=dict(position_signals=True))
-        model = MemoryPPO(
-            policy,
-            env,
-            n_steps=settings.n_steps,
-            batch_size=settings.batch_size,
-            seq_len=settings.seq_len,
-            n_epochs=settings.n_epochs,
-            learning_rate=settings.learning_rate,
-            ent_coef=settings.ent_coef,
-            gamma=settings.gamma,
-            policy_kwargs=policy_kwargs,
-            seed=cell.seed,
-            device=settings.device,
-        )
+        model = memory_ppo(policy, env, settings, policy_kwargs, cell.seed)
         start = time.perf_counter()
         model.learn(cell.budget)
         metrics["fps"] = model.num_timesteps / (time.perf_counter() - start)

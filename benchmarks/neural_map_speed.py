@@ -27,6 +27,7 @@ from typing import Any
 
 import torch as th
 from common import RAW, append_record, machine, new_results_file, source, utc_now, versions
+from harness import memory_ppo
 from neural_map_goal_search import AGENTS, ENV_ID, Config
 
 TABLE = "neural_map_speed"
@@ -38,23 +39,11 @@ def measure(agent: str, timesteps: int, seed: int, settings: Config) -> dict[str
     from stable_baselines3.common.env_util import make_vec_env
 
     import sb3_memory.envs  # noqa: F401
-    from sb3_memory import MemoryPPO
     from sb3_memory.memory.base import state_leaves
 
     policy, policy_kwargs = AGENTS[agent]
     env = make_vec_env(ENV_ID, n_envs=settings.n_envs, seed=seed, env_kwargs=dict(position_signals=True))
-    model = MemoryPPO(
-        policy,
-        env,
-        n_steps=settings.n_steps,
-        batch_size=settings.batch_size,
-        seq_len=settings.seq_len,
-        n_epochs=settings.n_epochs,
-        learning_rate=settings.learning_rate,
-        policy_kwargs=policy_kwargs,
-        seed=seed,
-        device=settings.device,
-    )
+    model = memory_ppo(policy, env, settings, policy_kwargs, seed)
     start = time.perf_counter()
     model.learn(timesteps)
     seconds = time.perf_counter() - start

@@ -365,7 +365,7 @@ def test_without_towers_nothing_ends_an_episode_before_the_horizon() -> None:
     env = IndicatorMaze(maze_sizes=(4,), towers=False, horizon=60)
     env.reset(seed=0)
     env.action_space.seed(0)
-    for step in range(60):
+    for _ in range(60):
         _, reward, terminated, truncated, info = env.step(env.action_space.sample())
         assert reward == 0.0 and not terminated and not info["success"]
     assert truncated and 0.0 < info["visited_fraction"] <= 1.0
