@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
+import importlib
 import json
-import sys
 from pathlib import Path
-from types import ModuleType
 
 import numpy as np
 import pytest
+from benchmark_scripts import load_benchmark
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = Path(__file__).resolve().parent / "fixtures" / "ppo_throughput"
@@ -32,24 +31,8 @@ RECORD_FIELDS = {
 }
 
 
-def _load(name: str) -> ModuleType:
-    """Import ``benchmarks/<name>.py`` (a folder of scripts, not a package)."""
-    # The scripts import their shared module as ``common``, as they do when run from their folder.
-    if str(ROOT / "benchmarks") not in sys.path:
-        sys.path.insert(0, str(ROOT / "benchmarks"))
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    # Registered before running it: dataclasses look their module up in sys.modules.
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-regenerate = _load("regenerate")
-ppo_throughput = _load("ppo_throughput")
+regenerate = load_benchmark("regenerate")
+ppo_throughput = load_benchmark("ppo_throughput")
 
 
 def test_regenerate_is_byte_identical_and_matches_the_committed_tables(tmp_path: Path) -> None:
@@ -138,6 +121,15 @@ def test_bootstrap_intervals_are_deterministic_and_leave_the_global_random_state
     assert first == pytest.approx((4.0, 1.5, 8.0))
     mean, low, high = result_tables.bootstrap_mean(np.linspace(0.0, 1.0, 9))
     assert mean == pytest.approx(0.5) and low < mean < high
+
+
+def test_load_records_leaves_out_a_half_written_last_line_and_names_a_damaged_one(tmp_path: Path) -> None:
+    (tmp_path / "a.jsonl").write_text('{"x": 1}\n\n{"x": 2}\n{"x": 3, "y', encoding="utf-8")  # a run in flight
+    (tmp_path / "b.jsonl").write_text('{"x": 4}\n', encoding="utf-8")
+    assert result_tables.load_records(tmp_path) == [("a", {"x": 1}), ("a", {"x": 2}), ("b", {"x": 4})]
+    (tmp_path / "c.jsonl").write_text('{"x": 5}\n{"x": \n{"x": 6}\n', encoding="utf-8")
+    with pytest.raises(ValueError, match=r"c\.jsonl: line 2 is not valid JSON"):
+        result_tables.load_records(tmp_path)
 
 
 def test_bootstrap_of_one_value_constant_values_and_the_iqm() -> None:

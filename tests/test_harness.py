@@ -3,41 +3,23 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
 import os
-import sys
 from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import pytest
 import torch as th
+from benchmark_scripts import load_benchmark
 from harness_cells import double_seed
 
 ROOT = Path(__file__).resolve().parents[1]
 STAMP_FIELDS = {"versions", "machine", "source", "cell", "config", "metrics", "wall_seconds"}
 
 
-def _load(name: str) -> ModuleType:
-    """Import ``benchmarks/<name>.py`` (a folder of scripts, not a package), as tests/test_benchmarks.py does."""
-    # The harness imports its shared module as ``common``; spawned workers import ``harness`` by this path too.
-    if str(ROOT / "benchmarks") not in sys.path:
-        sys.path.insert(0, str(ROOT / "benchmarks"))
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    # Registered before running it: dataclasses look their module up in sys.modules.
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-harness = _load("harness")
+harness = load_benchmark("harness")
 CONFIG = {"offset": 0, "window": 10}
 
 

@@ -30,13 +30,22 @@ README_EXCERPT = "<!-- readme excerpt -->"
 def load_records(folder: Path) -> list[tuple[str, dict[str, Any]]]:
     """Every record of every ``*.jsonl`` file in ``folder``, as ``(file stem, record)``, in file order.
 
-    The file stem identifies the run, so that repetitions are only paired within one run.
+    The file stem identifies the run, so that repetitions are only paired within one run. A last line
+    that is not valid JSON is a record still being written (a run in flight, or one killed while
+    writing) and is left out, as :func:`harness.done_cells` leaves it out; a broken line before the
+    last one is a damaged file and raises a ``ValueError`` naming it.
     """
     records = []
     for path in sorted(folder.glob("*.jsonl")):
-        for line in path.read_text(encoding="utf-8").splitlines():
-            if line.strip():
+        lines = enumerate(path.read_text(encoding="utf-8").splitlines(), start=1)
+        numbered = [(number, line) for number, line in lines if line.strip()]
+        for number, line in numbered:
+            try:
                 records.append((path.stem, json.loads(line)))
+            except json.JSONDecodeError as error:
+                if number == numbered[-1][0]:
+                    break
+                raise ValueError(f"{path}: line {number} is not valid JSON ({error}); remove or repair it") from error
     return records
 
 
