@@ -2,7 +2,7 @@
 
 Table ``neural_map_goal_search`` (raw results in ``results/raw/neural_map_goal_search/``). Every
 cell of the grid agent x seed trains ``MemoryPPO`` on ``sb3_memory/GoalSearch-v0`` (position
-signals on; mazes of sizes 7-15, 100-step episodes) for the budget, then evaluates with sampled
+signals on; mazes of sizes 7-15 or those of ``--maze-sizes``, 100-step episodes) for the budget, then evaluates with sampled
 actions on the train split and on the 1000 held-out test mazes, at the thesis's evaluation horizon of
 500 steps, and records the success per maze size. ``Random`` is evaluated without training.
 
@@ -19,6 +19,8 @@ Run (from the repository root)::
 
     python benchmarks/neural_map_goal_search.py            # default budget (about an hour on 2 cores)
     python benchmarks/neural_map_goal_search.py --quick    # a few minutes
+    python benchmarks/neural_map_goal_search.py --maze-sizes 7 --timesteps 1500000 \
+        --agents Random LSTM "Neural Map + GRU (8x8)"      # the smallest mazes, at a budget that learns
     python benchmarks/regenerate.py --tables neural_map_goal_search
 
 A rerun skips the cells already recorded with the same config (see :mod:`harness`).
@@ -34,6 +36,8 @@ from typing import Any
 
 from common import RAW
 from harness import Cell, grid, memory_ppo, run_grid
+
+from sb3_memory.envs.goal_search import GoalSearch
 
 TABLE = "neural_map_goal_search"
 ENV_ID = "sb3_memory/GoalSearch-v0"
@@ -57,10 +61,14 @@ for _name, (_policy, _kwargs) in AGENTS.items():
 class Config:
     """The settings every cell shares (the table header prints them)."""
 
+    maze_sizes: tuple[int, ...] = (7, 9, 11, 13, 15)
     n_envs: int = 16
     n_steps: int = 128
     batch_size: int = 512
-    seq_len: int = 32
+    # Back-propagation through the whole 100-step training episode: the indicator is seen at the
+    # first steps and the goal is reached tens of steps later, and a shorter sequence cuts the
+    # gradient from the goal's choice to the step that saw (and, for a map, wrote) the indicator.
+    seq_len: int = 128
     n_epochs: int = 4
     learning_rate: float = 5e-4
     ent_coef: float = 0.01
@@ -79,7 +87,13 @@ def _evaluate(model: Any, split: str, settings: Config, seed: int) -> dict[str, 
     n_envs = settings.n_envs
 
     def make() -> gym.Env:
-        return gym.make(ENV_ID, position_signals=True, split=split, max_episode_steps=settings.eval_horizon)
+        return gym.make(
+            ENV_ID,
+            maze_sizes=settings.maze_sizes,
+            position_signals=True,
+            split=split,
+            max_episode_steps=settings.eval_horizon,
+        )
 
     env = DummyVecEnv([make] * n_envs)
     env.seed(seed)
@@ -110,12 +124,13 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
 
     import sb3_memory.envs  # noqa: F401  (registers the ids)
 
-    settings = Config(**config)
+    settings = Config(**{**config, "maze_sizes": tuple(config["maze_sizes"])})
     policy, policy_kwargs = AGENTS[cell.policy]
     metrics: dict[str, Any] = {"policy_name": policy, "policy_kwargs": policy_kwargs}
     model = None
     if policy:
-        env = make_vec_env(ENV_ID, n_envs=settings.n_envs, seed=cell.seed, env_kwargs=dict(position_signals=True))
+        env_kwargs = dict(maze_sizes=settings.maze_sizes, position_signals=True)
+        env = make_vec_env(ENV_ID, n_envs=settings.n_envs, seed=cell.seed, env_kwargs=env_kwargs)
         model = memory_ppo(policy, env, settings, policy_kwargs, cell.seed)
         start = time.perf_counter()
         model.learn(cell.budget)
@@ -134,10 +149,23 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--timesteps", type=int, default=400_000, help="env steps per run (default 400,000)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--agents", nargs="+", default=list(AGENTS), choices=list(AGENTS))
+    parser.add_argument(
+        "--maze-sizes",
+        type=int,
+        nargs="+",
+        default=list(Config.maze_sizes),
+        help="maze sizes to train and evaluate on (default 7 9 11 13 15, the thesis's; 7 alone learns at a CPU budget)",
+    )
     parser.add_argument("--workers", type=int, default=2, help="parallel processes (default 2, one per core)")
     parser.add_argument("--out", type=Path, default=RAW / TABLE)
     args = parser.parse_args(argv)
-    config = dataclasses.asdict(Config(eval_episodes=48) if args.quick else Config())
+    sizes = tuple(args.maze_sizes)
+    try:
+        GoalSearch(maze_sizes=sizes)  # a bad size fails here, with the env's message, not in a worker
+    except ValueError as error:
+        parser.error(f"--maze-sizes: {error}")
+    config = dataclasses.asdict(Config(maze_sizes=sizes, eval_episodes=48) if args.quick else Config(maze_sizes=sizes))
+    config["maze_sizes"] = list(sizes)  # as JSON stores it, so that done cells are found
     budget = 4_096 if args.quick else args.timesteps
     cells = [
         Cell(c.env_id, c.policy, c.seed, 0 if c.policy == "Random" else c.budget)
