@@ -66,6 +66,38 @@ def memory_ppo(policy: str, env: Any, settings: Any, policy_kwargs: dict[str, An
     return MemoryPPO(policy, env, policy_kwargs=policy_kwargs, seed=seed, **kwargs)
 
 
+def evaluate_episodes(model: Any, env: Any, episodes: int, seed: int, info_keys: Sequence[str]) -> dict[str, list[float]]:
+    """Play ``episodes`` episodes of the VecEnv ``env`` with sampled actions, recording each as it ends.
+
+    :param model: a trained model (``model.predict`` with a memory state), or None for uniform random actions.
+    :param env: a VecEnv; it is seeded with ``seed`` and reset first, and left open.
+    :param info_keys: the ``info`` entries to record at each episode's last step.
+    :return: ``{"return": [...], key: [...] for key in info_keys}``, ``episodes`` floats each, in the
+        order episodes ended.
+    """
+    import numpy as np
+
+    env.seed(seed)
+    obs = env.reset()
+    state, starts = None, np.ones(env.num_envs, dtype=bool)
+    returns = np.zeros(env.num_envs)
+    result: dict[str, list[float]] = {"return": [], **{key: [] for key in info_keys}}
+    while len(result["return"]) < episodes:
+        if model is None:
+            actions = np.array([env.action_space.sample() for _ in range(env.num_envs)])
+        else:
+            actions, state = model.predict(obs, state, starts, deterministic=False)
+        obs, rewards, dones, infos = env.step(actions)
+        returns += rewards
+        starts = dones
+        for i in np.flatnonzero(dones):
+            result["return"].append(float(returns[i]))
+            for key in info_keys:
+                result[key].append(float(infos[i][key]))
+            returns[i] = 0.0
+    return {key: values[:episodes] for key, values in result.items()}
+
+
 def _key(cell: dict[str, Any], config: dict[str, Any]) -> str:
     return json.dumps({"cell": cell, "config": config}, sort_keys=True)
 

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from common import RAW
-from harness import Cell, grid, memory_ppo, run_grid
+from harness import Cell, evaluate_episodes, grid, memory_ppo, run_grid
 
 TABLE = "neural_map_doom"
 TASKS = ("sb3_memory/IndicatorMaze-v0", "sb3_memory/RepeatingMaze-v0", "sb3_memory/MinotaurMaze-v0")
@@ -82,29 +82,12 @@ def _evaluate(
 
     :param towers: False plays the mazes without towers (the backtracking experiment, Table 2.4).
     """
-    import numpy as np
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    n_envs = settings.n_envs
-    env = DummyVecEnv([lambda: _make_env(env_id, settings, "test", sigma, towers)] * n_envs)
-    env.seed(seed)
-    obs = env.reset()
-    state, starts = None, np.ones(n_envs, dtype=bool)
-    returns = np.zeros(n_envs)
-    result: dict[str, list[float]] = {"maze_size": [], "success": [], "return": [], "visited_fraction": []}
-    while len(result["success"]) < settings.eval_episodes:
-        actions, state = model.predict(obs, state, starts, deterministic=False)
-        obs, rewards, dones, infos = env.step(actions)
-        returns += rewards
-        starts = dones
-        for i in np.flatnonzero(dones):
-            result["maze_size"].append(float(infos[i]["maze_size"]))
-            result["success"].append(float(infos[i]["success"]))
-            result["return"].append(float(returns[i]))
-            result["visited_fraction"].append(float(infos[i]["visited_fraction"]))
-            returns[i] = 0.0
+    env = DummyVecEnv([lambda: _make_env(env_id, settings, "test", sigma, towers)] * settings.n_envs)
+    result = evaluate_episodes(model, env, settings.eval_episodes, seed, ("maze_size", "success", "visited_fraction"))
     env.close()
-    return {key: values[: settings.eval_episodes] for key, values in result.items()}
+    return result
 
 
 def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from common import RAW
-from harness import Cell, grid, memory_ppo, run_grid
+from harness import Cell, evaluate_episodes, grid, memory_ppo, run_grid
 
 from sb3_memory.envs.goal_search import GoalSearch
 
@@ -78,13 +78,10 @@ class Config:
     device: str = "cpu"
 
 
-def _evaluate(model: Any, split: str, settings: Config, seed: int) -> dict[str, list[int]]:
-    """Success and maze size of ``eval_episodes`` episodes of ``split`` (sampled actions)."""
+def _evaluate(model: Any, split: str, settings: Config, seed: int) -> dict[str, list[float]]:
+    """Success, maze size and return of ``eval_episodes`` episodes of ``split`` (sampled actions; None: random)."""
     import gymnasium as gym
-    import numpy as np
     from stable_baselines3.common.vec_env import DummyVecEnv
-
-    n_envs = settings.n_envs
 
     def make() -> gym.Env:
         return gym.make(
@@ -95,25 +92,10 @@ def _evaluate(model: Any, split: str, settings: Config, seed: int) -> dict[str, 
             max_episode_steps=settings.eval_horizon,
         )
 
-    env = DummyVecEnv([make] * n_envs)
-    env.seed(seed)
-    obs = env.reset()
-    state, starts = None, np.ones(n_envs, dtype=bool)
-    success: list[int] = []
-    sizes: list[int] = []
-    while len(success) < settings.eval_episodes:
-        if model is None:
-            actions = np.array([env.action_space.sample() for _ in range(n_envs)])
-        else:
-            actions, state = model.predict(obs, state, starts, deterministic=False)
-        obs, _, dones, infos = env.step(actions)
-        starts = dones
-        for done, info in zip(dones, infos, strict=True):
-            if done:
-                success.append(int(info["success"]))
-                sizes.append(int(info["maze_size"]))
+    env = DummyVecEnv([make] * settings.n_envs)
+    result = evaluate_episodes(model, env, settings.eval_episodes, seed, ("success", "maze_size"))
     env.close()
-    return {"success": success[: settings.eval_episodes], "maze_size": sizes[: settings.eval_episodes]}
+    return result
 
 
 def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:

@@ -77,9 +77,9 @@ def build_neural_map_goal_search(raw: Path, out: Path) -> list[Path]:
         "Do not edit by hand; rerun `python benchmarks/neural_map_goal_search.py`, then regenerate.",
         "",
         "- Success in % of evaluation episodes (sampled actions) on the train split and on the held-out test mazes "
-        "(1000 layouts over sizes 7-15, 12 of them of size 7), by maze size; mean over seeds with a 95% bootstrap interval of the mean "
-        f"({BOOTSTRAP_RESAMPLES:,} resamples, seed {BOOTSTRAP_SEED}). Thesis: Table 2.1 (A2C, far more env steps; "
-        "both ego maps are 15x15 over twice the maze, in cells of 2 x 2 squares).",
+        "(1000 layouts over sizes 7-15, 12 of them of size 7), by maze size; mean over seeds with a 95% bootstrap "
+        f"interval of the mean ({BOOTSTRAP_RESAMPLES:,} resamples, seed {BOOTSTRAP_SEED}). Thesis: Table 2.1 (A2C, far "
+        "more env steps; both ego maps are 15x15 over twice the maze, in cells of 2 x 2 squares).",
         f"- Machine: {distinct(r['machine'].get('processor', '') for r in runs)}; "
         f"{distinct(r['machine'].get('cpu_count') for r in runs)} CPU(s); {distinct(r['workers'] for r in runs)} worker "
         "process(es) with one torch thread each.",
