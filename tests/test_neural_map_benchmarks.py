@@ -53,7 +53,11 @@ def test_a_cell_trains_and_evaluates_on_the_configured_maze_sizes_only() -> None
     for policy, budget in (("Random", 0), ("LSTM", 32)):
         metrics = goal_search.train_cell(goal_search.Cell(goal_search.ENV_ID, policy, 0, budget), config)
         for split in ("train", "test"):
-            assert set(metrics[split]["maze_size"]) == {7} and len(metrics[split]["success"]) == 4
+            episodes = metrics[split]
+            assert set(episodes["maze_size"]) == {7} and len(episodes["success"]) == len(episodes["return"]) == 4
+            # A success is the +1 of the correct goal; an episode without one ends at -1 (wrong goal) or 0 (time).
+            for success, episode_return in zip(episodes["success"], episodes["return"], strict=True):
+                assert episode_return == 1.0 if success else episode_return in (-1.0, 0.0)
 
 
 def test_table_has_a_section_per_config_largest_budget_first_with_its_maze_sizes(tmp_path: Path) -> None:
