@@ -76,6 +76,8 @@ def test_table_has_a_section_per_config_largest_budget_first_with_its_maze_sizes
     second = text.index("## 400000 env steps per run on maze sizes 7 9 11 13 15;")
     assert first < text.index("<!-- readme excerpt -->") < second
     assert "`seq_len=128`" in text[first:second] and "`seq_len=32`" in text[second:]
+    note = "Trained and evaluated on maze sizes 7 only; the thesis column is its total over sizes 7-15."
+    assert note in text[first:second] and "Trained and evaluated on" not in text[second:]
     assert "beats the LSTM on test mazes at equal env steps: 100.0% vs 25.0%, **met**" in text[first:second]
     csv = csv_path.read_text(encoding="utf-8").splitlines()
     assert csv[0].startswith("budget,train_sizes,agent,split,maze_sizes,")

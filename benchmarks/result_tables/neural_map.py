@@ -104,6 +104,11 @@ def build_neural_map_goal_search(raw: Path, out: Path) -> list[Path]:
             metrics = by_agent[name][0]["metrics"]
             if metrics["policy_name"]:
                 lines.append(f"- {name}: `{metrics['policy_name']}`, `{metrics['policy_kwargs']}`")
+        if tuple(config.get("maze_sizes", GOAL_SEARCH_SIZES)) != GOAL_SEARCH_SIZES:
+            lines.append(
+                f"- Trained and evaluated on maze sizes {train_sizes} only; the thesis column is its total over sizes 7-15. "
+                "A map with at least as many cells as the maze has squares per side does not downsample."
+            )
         lines.append("")
         if index == 0:
             lines += [README_EXCERPT, ""]
