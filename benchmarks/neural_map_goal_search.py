@@ -2,9 +2,10 @@
 
 Table ``neural_map_goal_search`` (raw results in ``results/raw/neural_map_goal_search/``). Every
 cell of the grid agent x seed trains ``MemoryPPO`` on ``sb3_memory/GoalSearch-v0`` (position
-signals on; mazes of sizes 7-15 or those of ``--maze-sizes``, 100-step episodes) for the budget, then evaluates with sampled
-actions on the train split and on the 1000 held-out test mazes, at the thesis's evaluation horizon of
-500 steps, and records the success per maze size. ``Random`` is evaluated without training.
+signals on; mazes of sizes 7-15, or those of ``--maze-sizes``; 100-step episodes) for the budget,
+then evaluates with sampled actions on the train split and on the held-out test mazes of those
+sizes (1000 layouts over 7-15, 12 of size 7), at the thesis's evaluation horizon of 500 steps, and
+records the success per maze size. ``Random`` is evaluated without training.
 
 Agents (every memory with ``shared_memory=True``: the critic reads the actor's memory, as the
 thesis's actor-critic shares one network; the recurrent baselines see the position signals as
