@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from benchmark_scripts import load_benchmark
 
-ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = Path(__file__).resolve().parent / "fixtures" / "ppo_throughput"
 
 RECORD_FIELDS = {

@@ -15,7 +15,6 @@ import torch as th
 from benchmark_scripts import load_benchmark
 from harness_cells import double_seed
 
-ROOT = Path(__file__).resolve().parents[1]
 STAMP_FIELDS = {"versions", "machine", "source", "cell", "config", "metrics", "wall_seconds"}
 
 
