@@ -38,7 +38,7 @@ from typing import Any
 from common import RAW
 from harness import Cell, evaluate_episodes, grid, memory_ppo, run_grid
 
-from sb3_memory.envs.goal_search import GoalSearch
+from sb3_memory.envs.goal_search import MAZE_SIZES, GoalSearch
 
 TABLE = "neural_map_goal_search"
 ENV_ID = "sb3_memory/GoalSearch-v0"
@@ -62,7 +62,7 @@ for _name, (_policy, _kwargs) in AGENTS.items():
 class Config:
     """The settings every cell shares (the table header prints them)."""
 
-    maze_sizes: tuple[int, ...] = (7, 9, 11, 13, 15)
+    maze_sizes: tuple[int, ...] = MAZE_SIZES
     n_envs: int = 16
     n_steps: int = 128
     batch_size: int = 512
