@@ -28,7 +28,7 @@ from stable_baselines3.common.torch_layers import (
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule, TensorDict
 from torch import nn
 
-from sb3_memory.envs.base import POSITION_SIGNAL_KEYS
+from sb3_memory.observation_keys import POSITION_SIGNAL_KEYS
 from sb3_memory.memory.base import (
     Memory,
     State,
