@@ -43,7 +43,6 @@ from gymnasium import spaces
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_memory.envs.base import EGO_MOTION_KEY, HEADING_KEY, HEADING_STEPS, POSITION_KEY
 from sb3_memory.memory.base import Memory, State
 from sb3_memory.memory.neural_map_ops import (
     GlobalRead,
@@ -54,6 +53,7 @@ from sb3_memory.memory.neural_map_ops import (
     read_cells,
     write_cells,
 )
+from sb3_memory.observation_keys import EGO_MOTION_KEY, HEADING_KEY, HEADING_STEPS, POSITION_KEY
 
 WRITES = ("gru", "plain")
 

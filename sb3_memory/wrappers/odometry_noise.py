@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sb3_memory.envs.base import POSITION_KEY
+from sb3_memory.observation_keys import POSITION_KEY
 
 
 class OdometryNoise(gym.ObservationWrapper[dict[str, Any], Any, dict[str, Any]]):
