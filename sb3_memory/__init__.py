@@ -1,28 +1,70 @@
-"""sb3-memory: memory-based meta-reinforcement learning for Stable-Baselines3."""
+"""sb3-memory: memory-based meta-reinforcement learning for Stable-Baselines3.
 
-from sb3_memory import envs  # registers the environments
-from sb3_memory.evaluation import evaluate_meta
-from sb3_memory.memory import EgoNeuralMapMemory, GRUMemory, GTrXLMemory, LSTMMemory, Memory, NeuralMapMemory
-from sb3_memory.policies import (
-    CnnGruPolicy,
-    CnnGTrXLPolicy,
-    CnnLstmPolicy,
-    EgoNeuralMapPolicy,
-    MemoryActorCriticPolicy,
-    MemoryStates,
-    MlpGruPolicy,
-    MlpGTrXLPolicy,
-    MlpLstmPolicy,
-    MultiInputGruPolicy,
-    MultiInputGTrXLPolicy,
-    MultiInputLstmPolicy,
-    NeuralMapPolicy,
-)
-from sb3_memory.ppo import MemoryPPO
-from sb3_memory.tasks import HighwayTasks, MetaWorldTasks, TaskDistribution, TaskEnvTasks
-from sb3_memory.wrappers import MetaEpisode, OdometryNoise
+Importing the package registers its envs with gymnasium (``gym.make("sb3_memory/<Name>-v0")``) by
+entry-point strings, and its public names load on first use (PEP 562): ``import sb3_memory.memory``
+reads no env, task or wrapper module, and ``from sb3_memory import MemoryPPO`` imports what
+MemoryPPO needs.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from sb3_memory._lazy import lazy_exports
+from sb3_memory.registration import register_envs
+
+if TYPE_CHECKING:
+    from sb3_memory import envs
+    from sb3_memory.evaluation import evaluate_meta
+    from sb3_memory.memory import EgoNeuralMapMemory, GRUMemory, GTrXLMemory, LSTMMemory, Memory, NeuralMapMemory
+    from sb3_memory.policies import (
+        CnnGruPolicy,
+        CnnGTrXLPolicy,
+        CnnLstmPolicy,
+        EgoNeuralMapPolicy,
+        MemoryActorCriticPolicy,
+        MemoryStates,
+        MlpGruPolicy,
+        MlpGTrXLPolicy,
+        MlpLstmPolicy,
+        MultiInputGruPolicy,
+        MultiInputGTrXLPolicy,
+        MultiInputLstmPolicy,
+        NeuralMapPolicy,
+    )
+    from sb3_memory.ppo import MemoryPPO
+    from sb3_memory.tasks import HighwayTasks, MetaWorldTasks, TaskDistribution, TaskEnvTasks
+    from sb3_memory.wrappers import MetaEpisode, OdometryNoise
 
 __version__ = "0.1.0"
+
+register_envs()
+
+# Module -> the public names imported from it on first use.
+_NAMES_BY_MODULE = {
+    "sb3_memory.evaluation": ("evaluate_meta",),
+    "sb3_memory.memory": ("EgoNeuralMapMemory", "GRUMemory", "GTrXLMemory", "LSTMMemory", "Memory", "NeuralMapMemory"),
+    "sb3_memory.policies": (
+        "CnnGTrXLPolicy",
+        "CnnGruPolicy",
+        "CnnLstmPolicy",
+        "EgoNeuralMapPolicy",
+        "MemoryActorCriticPolicy",
+        "MemoryStates",
+        "MlpGTrXLPolicy",
+        "MlpGruPolicy",
+        "MlpLstmPolicy",
+        "MultiInputGTrXLPolicy",
+        "MultiInputGruPolicy",
+        "MultiInputLstmPolicy",
+        "NeuralMapPolicy",
+    ),
+    "sb3_memory.ppo": ("MemoryPPO",),
+    "sb3_memory.tasks": ("HighwayTasks", "MetaWorldTasks", "TaskDistribution", "TaskEnvTasks"),
+    "sb3_memory.wrappers": ("MetaEpisode", "OdometryNoise"),
+}
+_EXPORTS = {"envs": "sb3_memory.envs"} | {name: module for module, names in _NAMES_BY_MODULE.items() for name in names}
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 __all__ = [
     "CnnGTrXLPolicy",

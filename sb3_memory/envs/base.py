@@ -33,18 +33,37 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+# The keys live below the envs, so that a memory or a policy reads them without importing an env;
+# they are re-exported here for the envs and their users.
+from sb3_memory.observation_keys import (
+    EGO_MOTION_KEY,
+    HEADING_KEY,
+    HEADING_STEPS,
+    OBSERVATION_KEY,
+    POSITION_KEY,
+    POSITION_SIGNAL_KEYS,
+)
+
+__all__ = [
+    "EGO_MOTION_KEY",
+    "HEADING_KEY",
+    "HEADING_STEPS",
+    "OBSERVATION_KEY",
+    "POSITION_KEY",
+    "POSITION_SIGNAL_KEYS",
+    "SPLITS",
+    "TaskEnv",
+    "add_position_signals",
+    "grid_ego_motion",
+    "in_test_split",
+    "position_signal_spaces",
+    "position_signals",
+]
+
 ObsType = TypeVar("ObsType")
 ActType = TypeVar("ActType")
 
 SPLITS = ("train", "test")
-OBSERVATION_KEY = "observation"
-POSITION_KEY = "position"
-HEADING_KEY = "heading"
-EGO_MOTION_KEY = "ego_motion"
-POSITION_SIGNAL_KEYS = (POSITION_KEY, HEADING_KEY, EGO_MOTION_KEY)
-
-# Row and column steps of the four headings (north, east, south, west), shared by the grid envs.
-HEADING_STEPS = np.array([[-1, 0], [0, 1], [1, 0], [0, -1]], dtype=np.int64)
 
 
 class TaskEnv(gym.Env[ObsType, ActType], Generic[ObsType, ActType]):
