@@ -10,8 +10,7 @@ the number of chunks in a minibatch and ``T`` the chunk length. ``B`` is read fr
 
 from __future__ import annotations
 
-import functools
-from typing import Any, ClassVar, NamedTuple, cast
+from typing import Any, ClassVar, NamedTuple, TypeVar, cast
 
 import numpy as np
 import torch as th
@@ -28,19 +27,25 @@ from stable_baselines3.common.torch_layers import (
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule, TensorDict
 from torch import nn
 
-from sb3_memory.observation_keys import POSITION_SIGNAL_KEYS
-from sb3_memory.memory.base import (
-    Memory,
-    State,
-    map_state,
-    state_batch_size,
-    state_to_numpy,
-    state_to_tensor,
-)
+from sb3_memory.memory.base import Memory, State, state_batch_size
 from sb3_memory.memory.gru import GRUMemory
 from sb3_memory.memory.gtrxl import GTrXLMemory
 from sb3_memory.memory.lstm import LSTMMemory
 from sb3_memory.memory.neural_map import EgoNeuralMapMemory, NeuralMapMemory
+from sb3_memory.observation_keys import POSITION_SIGNAL_KEYS
+from sb3_memory.policy_inputs import (
+    MEMORY_OPTIONS,
+    check_memory_kwargs,
+    check_observation_kind,
+    check_policy_options,
+    episode_start_tensor,
+    fused_adam_available,
+    prepare_state,
+)
+
+#: Every named memory policy, by name: the one table that ``MemoryPPO.policy_aliases``, the CLI and
+#: the package's exports read. :func:`policy_family` and :func:`register_policy` fill it.
+POLICY_ALIASES: dict[str, type[MemoryActorCriticPolicy]] = {}
 
 
 class MemoryStates(NamedTuple):
@@ -72,11 +77,16 @@ class MemoryActorCriticPolicy(ActorCriticPolicy):
         gradient trains the memory); requires ``enable_critic_memory=False``.
     :param features_extractor_class: features extractor; defaults to
         :attr:`default_features_extractor_class`.
-    :param kwargs: further options of ``ActorCriticPolicy``.
+    :param kwargs: further options of ``ActorCriticPolicy``. With the default optimizer (Adam),
+        torch's fused Adam is used where it runs on the policy's device (the same update, faster);
+        the choice is made again on the machine that loads a saved model, never read from the file.
+        ``optimizer_kwargs=dict(fused=False)`` (or ``True``) decides it instead.
     """
 
     memory_class: ClassVar[type[Memory] | None] = None
     default_features_extractor_class: ClassVar[type[BaseFeaturesExtractor]] = FlattenExtractor
+    #: The memory's name in the policy names (``"Lstm"`` in ``MlpLstmPolicy``), set by :func:`policy_family`.
+    family: ClassVar[str] = ""
 
     def __init__(
         self,
@@ -98,6 +108,18 @@ class MemoryActorCriticPolicy(ActorCriticPolicy):
                 f"memory_class must be a subclass of sb3_memory.memory.Memory, got {memory_class!r}; "
                 "pass memory_class=... or use one of the named policies (MlpLstmPolicy, MlpGruPolicy, ...)"
             )
+        name = type(self).__name__
+        check_policy_options(name, memory_class, kwargs)
+        check_memory_kwargs(memory_class, dict(memory_kwargs or {}))
+        if features_extractor_class is None:
+            features_extractor_class = self.default_features_extractor_class
+            check_observation_kind(
+                name,
+                observation_space,
+                features_extractor_class,
+                self._sibling,
+                **(kwargs.get("features_extractor_kwargs") or {}),
+            )
         if shared_memory and enable_critic_memory:
             raise ValueError(
                 "Choose between a shared memory, a separate critic memory or none: set enable_critic_memory=False "
@@ -110,32 +132,48 @@ class MemoryActorCriticPolicy(ActorCriticPolicy):
         self.memory_kwargs = dict(memory_kwargs or {})
         self.enable_critic_memory = enable_critic_memory
         self.shared_memory = shared_memory
-        default_optimizer = (
-            kwargs.get("optimizer_class", th.optim.Adam) is th.optim.Adam and kwargs.get("optimizer_kwargs") is None
-        )
-        if default_optimizer and _fused_adam_available():
-            # SB3's default (Adam, eps=1e-5) in torch's fused implementation: the same update,
-            # measured 2.7x faster per step on CPU for a 256-unit LSTM policy.
-            kwargs["optimizer_kwargs"] = {"eps": 1e-5, "fused": True}
+        self._state_spec: tuple[th.device, State] | None = None
         super().__init__(
             observation_space,
             action_space,
             lr_schedule,
-            features_extractor_class=features_extractor_class or self.default_features_extractor_class,
+            features_extractor_class=features_extractor_class,
             share_features_extractor=share_features_extractor,
             **kwargs,
         )
+        self.choose_optimizer_implementation()
+
+    @classmethod
+    def _sibling(cls, kind: str) -> str:
+        """The name of the policy with the same memory for ``kind`` (Mlp, Cnn, MultiInput) observations."""
+        name = f"{kind}{cls.family}Policy"
+        return name if cls.family and name in POLICY_ALIASES else f"a {kind}* policy"
+
+    def choose_optimizer_implementation(self) -> None:
+        """Use torch's fused Adam where it runs on this device, unless ``optimizer_kwargs`` decide.
+
+        Fused Adam is the same update (measured 2.7x faster per step on CPU for a 256-unit LSTM
+        policy). The flag lives in the optimizer's param groups, which a saved model restores as the
+        saving machine had them; :meth:`MemoryPPO.set_parameters` calls this again after a load.
+        """
+        if type(self.optimizer) is not th.optim.Adam or "fused" in self.optimizer_kwargs:
+            return
+        fused = fused_adam_available(self.device.type)
+        for group in self.optimizer.param_groups:
+            group["fused"] = fused
+            if fused:
+                group["foreach"] = None  # torch refuses fused and foreach together
 
     def _make_memory(self) -> Memory:
         assert self.memory_class is not None
+        # features_dim is a numpy integer for MultiDiscrete / MultiBinary spaces.
         try:
-            # features_dim is a numpy integer for MultiDiscrete / MultiBinary spaces.
             if self.memory_class.reads_observation:
                 # Memories that read observation entries (the Neural Map's position) check the space.
                 factory: Any = self.memory_class
                 return factory(int(self.features_dim), observation_space=self.observation_space, **self.memory_kwargs)
             return self.memory_class(int(self.features_dim), **self.memory_kwargs)
-        except TypeError as error:
+        except TypeError as error:  # an option the memory forwards (lstm_kwargs to nn.LSTM) was refused
             raise ValueError(
                 f"{self.memory_class.__name__} does not accept the options {sorted(self.memory_kwargs)}: {error}"
             ) from error
@@ -288,31 +326,26 @@ class MemoryActorCriticPolicy(ActorCriticPolicy):
         """Actions for observations, carrying the actor's memory state.
 
         :param observation: one observation or a batch of ``n_envs``.
-        :param state: the state returned by the previous call (numpy arrays, batch first), or None
-            for the initial state.
-        :param episode_start: ``[n_envs]``, True where a new episode starts (the state is reset).
+        :param state: the state returned by the previous call, or None for the initial state. It is
+            the memory's own state (tensors on the policy's device, batch first, e.g. an
+            :class:`~sb3_memory.memory.lstm.LSTMState` ``(h, c)`` of ``[n_envs, n_layers, H]``); numpy
+            arrays of the same layout are accepted too.
+        :param episode_start: ``[n_envs]`` booleans (or 0/1), True where a new episode starts (the
+            state is reset there).
         :param deterministic: take the mode of the action distribution.
-        :return: the actions and the new actor state (numpy arrays).
+        :return: the actions (numpy) and the new actor state (as ``state``).
         """
         self.set_training_mode(False)
         obs_tensor, vectorized_env = self.obs_to_tensor(observation)
         first = next(iter(obs_tensor.values())) if isinstance(obs_tensor, dict) else obs_tensor
         n_envs = int(first.shape[0])
-        expected = self.memory_actor.initial_state(n_envs, self.device)
         if state is None:
-            state_tensor = expected
+            state = self.memory_actor.initial_state(n_envs, self.device)
         else:
-            state_tensor = state_to_tensor(state, self.device)
-            _check_state_matches(state_tensor, expected, n_envs)
-        if episode_start is None:
-            episode_start = np.zeros(n_envs, dtype=bool)
-        episode_start = np.asarray(episode_start).reshape(-1)
-        if episode_start.shape[0] != n_envs:
-            raise ValueError(f"episode_start has {episode_start.shape[0]} entries for {n_envs} observations")
-
+            state = prepare_state(state, self._predict_state_spec(), n_envs, self.device)
+        starts = episode_start_tensor(episode_start, n_envs, self.device)
         with th.no_grad():
-            starts = th.as_tensor(episode_start, dtype=th.float32, device=self.device)
-            actions_tensor, new_state = self._predict(obs_tensor, state_tensor, starts, deterministic=deterministic)
+            actions_tensor, new_state = self._predict(obs_tensor, state, starts, deterministic=deterministic)
         actions = actions_tensor.cpu().numpy().reshape((-1, *self.action_space.shape))  # type: ignore[misc, arg-type]
         if isinstance(self.action_space, spaces.Box):
             if self.squash_output:
@@ -321,36 +354,13 @@ class MemoryActorCriticPolicy(ActorCriticPolicy):
                 actions = np.clip(actions, self.action_space.low, self.action_space.high)
         if not vectorized_env:
             actions = actions.squeeze(axis=0)
-        return actions, state_to_numpy(new_state)
+        return actions, new_state
 
-
-@functools.cache
-def _fused_adam_available() -> bool:
-    """Whether this torch has a fused Adam for CPU tensors (torch >= 2.4)."""
-    try:
-        th.optim.Adam([nn.Parameter(th.zeros(1))], fused=True)
-    except (RuntimeError, TypeError, ValueError):
-        return False
-    return True
-
-
-def _check_state_matches(state: State, expected: State, n_envs: int) -> None:
-    """Raise a ValueError that says what is wrong when ``state`` does not fit ``expected``."""
-
-    def compare(given: th.Tensor, wanted: th.Tensor) -> th.Tensor:
-        if given.shape[0] != n_envs:
-            raise ValueError(
-                f"the state passed to predict is for {given.shape[0]} envs but {n_envs} observations were given; "
-                "pass the state returned for the same envs, or state=None to start from the initial state"
-            )
-        if given.shape != wanted.shape:
-            raise ValueError(f"a state tensor has shape {tuple(given.shape)}, expected {tuple(wanted.shape)}")
-        return given
-
-    try:
-        map_state(compare, state, expected)
-    except (KeyError, IndexError, TypeError) as error:
-        raise ValueError(f"the state passed to predict does not have the structure of this policy's memory: {error}") from error
+    def _predict_state_spec(self) -> State:
+        """The actor memory's initial state for one env, built once per device: what states must look like."""
+        if self._state_spec is None or self._state_spec[0] != self.device:
+            self._state_spec = (self.device, self.memory_actor.initial_state(1, self.device))
+        return self._state_spec[1]
 
 
 class RnnActorCriticPolicy(MemoryActorCriticPolicy):
@@ -382,9 +392,18 @@ class RnnActorCriticPolicy(MemoryActorCriticPolicy):
         lstm_kwargs: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
+        generic = sorted(set(kwargs) & set(MEMORY_OPTIONS))
+        if generic:
+            raise ValueError(
+                f"{type(self).__name__} takes sb3-contrib's option names, not {generic}: lstm_hidden_size, n_lstm_layers, "
+                "lstm_kwargs=dict(...) (further options of the recurrent module), shared_lstm and enable_critic_lstm"
+            )
         self.lstm_hidden_size = lstm_hidden_size
         self.n_lstm_layers = n_lstm_layers
         self.lstm_kwargs = dict(lstm_kwargs or {})
+        memory_class = type(self).memory_class
+        if memory_class is not None:
+            check_memory_kwargs(memory_class, self.lstm_kwargs, where="lstm_kwargs")
         super().__init__(
             observation_space,
             action_space,
@@ -409,67 +428,67 @@ class RnnActorCriticPolicy(MemoryActorCriticPolicy):
         return data
 
 
-class MlpLstmPolicy(RnnActorCriticPolicy):
-    """LSTM policy for vector observations (as sb3-contrib's ``MlpLstmPolicy``)."""
-
-    memory_class = LSTMMemory
-
-
-class CnnLstmPolicy(MlpLstmPolicy):
-    """LSTM policy for image observations (``NatureCNN`` features)."""
-
-    default_features_extractor_class = NatureCNN
+_OBSERVATION_KINDS: dict[str, tuple[type[BaseFeaturesExtractor], str]] = {
+    "Mlp": (FlattenExtractor, "vector observations"),
+    "Cnn": (NatureCNN, "image observations (``NatureCNN`` features)"),
+    "MultiInput": (CombinedExtractor, "Dict observations (``CombinedExtractor`` features)"),
+}
 
 
-class MultiInputLstmPolicy(MlpLstmPolicy):
-    """LSTM policy for Dict observations (``CombinedExtractor`` features)."""
-
-    default_features_extractor_class = CombinedExtractor
+PolicyClass = TypeVar("PolicyClass", bound=type["MemoryActorCriticPolicy"])
 
 
-class MlpGruPolicy(RnnActorCriticPolicy):
-    """GRU policy for vector observations; takes the same options as :class:`MlpLstmPolicy`."""
-
-    memory_class = GRUMemory
-
-
-class CnnGruPolicy(MlpGruPolicy):
-    """GRU policy for image observations (``NatureCNN`` features)."""
-
-    default_features_extractor_class = NatureCNN
+def register_policy(policy_class: PolicyClass) -> PolicyClass:
+    """Add a policy class to :data:`POLICY_ALIASES` under its class name; returns the class."""
+    if policy_class.__name__ in POLICY_ALIASES:
+        raise ValueError(f"a policy named {policy_class.__name__!r} is registered already")
+    POLICY_ALIASES[policy_class.__name__] = policy_class
+    return policy_class
 
 
-class MultiInputGruPolicy(MlpGruPolicy):
-    """GRU policy for Dict observations (``CombinedExtractor`` features)."""
+def policy_family(
+    family: str, memory_class: type[Memory], base: type[MemoryActorCriticPolicy] = MemoryActorCriticPolicy, doc: str = ""
+) -> tuple[type[MemoryActorCriticPolicy], ...]:
+    """The ``Mlp``, ``Cnn`` and ``MultiInput`` policies of one memory, registered in :data:`POLICY_ALIASES`.
 
-    default_features_extractor_class = CombinedExtractor
+    A new memory architecture is one file in ``memory/`` and one line here::
 
+        MlpFooPolicy, CnnFooPolicy, MultiInputFooPolicy = policy_family("Foo", FooMemory)
 
-class MlpGTrXLPolicy(MemoryActorCriticPolicy):
-    """Gated Transformer-XL policy for vector observations (thesis ch. 6).
-
-    The memory's options go in ``memory_kwargs`` (see :class:`~sb3_memory.memory.gtrxl.GTrXLMemory`)::
-
-        MemoryPPO("MlpGTrXLPolicy", env, policy_kwargs=dict(memory_kwargs=dict(d_model=128, mem_len=64)))
-
-    As for the recurrent policies, the critic has a memory of its own by default
-    (``enable_critic_memory=True``), which doubles the acting cost and the stored state;
-    ``enable_critic_memory=False`` (a feed-forward critic) or ``shared_memory=True`` halve both.
+    :param family: the memory's name inside the policy names (``"Lstm"`` gives ``MlpLstmPolicy``).
+    :param memory_class: the memory.
+    :param base: the policy class they subclass (:class:`RnnActorCriticPolicy` for sb3-contrib's
+        option names).
+    :param doc: what the policies are, the first words of their docstrings.
+    :return: the three classes, in the order Mlp, Cnn, MultiInput.
     """
+    classes = []
+    for kind, (extractor, inputs) in _OBSERVATION_KINDS.items():
+        name = f"{kind}{family}Policy"
+        namespace = {
+            "__module__": __name__,
+            "__qualname__": name,  # so that pickling (model.zip) finds the class by name in this module
+            "__doc__": f"{doc} for {inputs}; its options: :class:`{base.__name__}`.",
+            "memory_class": memory_class,
+            "default_features_extractor_class": extractor,
+            "family": family,
+        }
+        classes.append(register_policy(type(name, (base,), namespace)))
+    return tuple(classes)
 
-    memory_class = GTrXLMemory
 
-
-class CnnGTrXLPolicy(MlpGTrXLPolicy):
-    """Gated Transformer-XL policy for image observations (``NatureCNN`` features)."""
-
-    default_features_extractor_class = NatureCNN
-
-
-class MultiInputGTrXLPolicy(MlpGTrXLPolicy):
-    """Gated Transformer-XL policy for Dict observations (``CombinedExtractor`` features)."""
-
-    default_features_extractor_class = CombinedExtractor
+MlpLstmPolicy, CnnLstmPolicy, MultiInputLstmPolicy = policy_family(
+    "Lstm", LSTMMemory, RnnActorCriticPolicy, "LSTM policy (as sb3-contrib's ``MlpLstmPolicy``)"
+)
+MlpGruPolicy, CnnGruPolicy, MultiInputGruPolicy = policy_family(
+    "Gru", GRUMemory, RnnActorCriticPolicy, "GRU policy (the LSTM policies' options)"
+)
+# The GTrXL's options go in memory_kwargs (see GTrXLMemory), e.g. dict(d_model=128, mem_len=64). As
+# for the recurrent policies, the critic has a memory of its own by default, which doubles the
+# acting cost and the stored state; enable_critic_memory=False or shared_memory=True halve both.
+MlpGTrXLPolicy, CnnGTrXLPolicy, MultiInputGTrXLPolicy = policy_family(
+    "GTrXL", GTrXLMemory, doc="Gated Transformer-XL policy (thesis ch. 6; options in ``memory_kwargs``)"
+)
 
 
 class MapInputExtractor(CombinedExtractor):
@@ -498,6 +517,7 @@ class MapInputExtractor(CombinedExtractor):
         return super().forward({key: observations[key] for key in self.extractors})
 
 
+@register_policy
 class NeuralMapPolicy(MemoryActorCriticPolicy):
     """Neural Map policy (thesis ch. 2) for Dict observations with a ``"position"`` entry.
 
@@ -513,6 +533,7 @@ class NeuralMapPolicy(MemoryActorCriticPolicy):
     default_features_extractor_class = MapInputExtractor
 
 
+@register_policy
 class EgoNeuralMapPolicy(NeuralMapPolicy):
     """Ego-centric Neural Map policy (thesis §2.3) for Dict observations with an ``"ego_motion"`` entry.
 

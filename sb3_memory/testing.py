@@ -16,7 +16,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
-from gymnasium import spaces
 
 from sb3_memory.memory.base import Memory, State, state_leaves
 from sb3_memory.ppo.memory_ppo import MemoryPPO
@@ -80,15 +79,10 @@ def replay_errors(model: MemoryPPO, batch_size: int | None = None) -> tuple[floa
     log_prob_error = value_error = 0.0
     with th.no_grad():
         for samples in model.rollout_buffer.get(batch_size or model.batch_size):
-            actions = samples.actions
-            if isinstance(model.action_space, spaces.Discrete):  # as RecurrentPPO.train does
-                actions = actions.long().flatten()
-            values, log_prob, _ = model.policy.evaluate_actions(
-                samples.observations, actions, samples.memory_states, samples.episode_starts
-            )
+            values, log_prob, _ = model.evaluate_samples(samples)  # the very call that training makes
             real = samples.mask > 0
             log_prob_error = max(log_prob_error, float((log_prob - samples.old_log_prob)[real].abs().max()))
-            value_error = max(value_error, float((values.flatten() - samples.old_values)[real].abs().max()))
+            value_error = max(value_error, float((values - samples.old_values)[real].abs().max()))
     return log_prob_error, value_error
 
 

@@ -37,10 +37,6 @@ def cue_env(n_envs: int = 3, delay: int = 4, seed: int = 0) -> DummyVecEnv:
     return make_vec_env(CueRecall, n_envs=n_envs, seed=seed, env_kwargs=dict(delay=delay))
 
 
-class TruncatedCueRecall(CueRecall):
-    """CueRecall whose episodes are cut by a time limit before the query (to exercise bootstrapping)."""
-
-
 def small_model(policy: str, env: Any, **kwargs: Any) -> MemoryPPO:
     options: dict[str, Any] = dict(n_steps=40, batch_size=32, n_epochs=2, seq_len=8, seed=0, device="cpu")
     options.update(kwargs)
@@ -136,6 +132,11 @@ def test_subproc_vec_env() -> None:
 # --- the drop-in promise -------------------------------------------------------------------------
 
 
+def _contrib_name(name: str) -> str:
+    """The name sb3-contrib's policy gives the parameter ``name`` of ours (its LSTMs sit one level higher)."""
+    return name.replace("memory_actor.lstm.", "lstm_actor.").replace("memory_critic.lstm.", "lstm_critic.")
+
+
 @pytest.mark.parametrize(
     "policy_kwargs",
     [
@@ -146,12 +147,37 @@ def test_subproc_vec_env() -> None:
     ],
 )
 def test_recurrent_ppo_arguments_run_unchanged(policy_kwargs: dict[str, Any]) -> None:
-    """The same arguments build the same network (same parameter shapes) as RecurrentPPO's."""
+    """The same arguments build RecurrentPPO's network: parameter for parameter, and with its weights, its outputs."""
+    from sb3_contrib.common.recurrent.type_aliases import RNNStates
+
     arguments = dict(n_steps=32, batch_size=32, n_epochs=1, learning_rate=1e-3, gamma=0.98, seed=0, device="cpu")
     env = make_vec_env("CartPole-v1", n_envs=2, seed=0)
     ours = MemoryPPO("MlpLstmPolicy", env, policy_kwargs=policy_kwargs, **arguments)
     theirs = RecurrentPPO("MlpLstmPolicy", env, policy_kwargs=policy_kwargs, **arguments)
-    assert sorted(p.shape for p in ours.policy.parameters()) == sorted(p.shape for p in theirs.policy.parameters())
+    their_parameters = dict(theirs.policy.named_parameters())
+    assert {_contrib_name(name): p.shape for name, p in ours.policy.named_parameters()} == {
+        name: p.shape for name, p in their_parameters.items()
+    }
+    with th.no_grad():
+        for name, parameter in ours.policy.named_parameters():
+            parameter.copy_(their_parameters[_contrib_name(name)])
+
+    # Six steps of both policies from their initial states, with an episode start at step 3.
+    generator = th.Generator().manual_seed(0)
+    observations = th.randn(6, 2, 4, generator=generator)
+    starts = th.tensor([[1.0, 1.0], [0, 0], [0, 0], [1, 0], [0, 0], [0, 0]])
+    lstm = theirs.policy.lstm_actor
+    zeros = th.zeros(lstm.num_layers, 2, lstm.hidden_size)
+    our_states, their_states = ours.policy.initial_states(2), RNNStates((zeros, zeros), (zeros, zeros))
+    with th.no_grad():
+        for obs, start in zip(observations, starts, strict=True):
+            our_actions, our_values, our_log_prob, our_states = ours.policy(obs, our_states, start, deterministic=True)
+            their_actions, their_values, their_log_prob, their_states = theirs.policy(
+                obs, their_states, start, deterministic=True
+            )
+            th.testing.assert_close(our_actions, their_actions)
+            th.testing.assert_close(our_values, their_values)
+            th.testing.assert_close(our_log_prob, their_log_prob)
     ours.learn(64)
 
 
@@ -212,10 +238,37 @@ def test_predict_carries_and_resets_state() -> None:
     assert np.shape(single_action) == () and single_state[0].shape[0] == 1
 
 
+def _leaves(state: Any) -> list[np.ndarray]:
+    """Every tensor of a state as a numpy array, whatever ``predict`` returns its leaves as."""
+    from sb3_memory.memory.base import state_leaves
+
+    return [th.as_tensor(leaf).detach().cpu().numpy() for leaf in state_leaves(state)]
+
+
 def test_evaluate_policy_passes_the_state_through() -> None:
-    model = small_model("MlpGruPolicy", cue_env(n_envs=2))
-    mean_reward, _ = evaluate_policy(model, cue_env(n_envs=2, seed=5), n_eval_episodes=6)
+    """At every step of evaluate_policy, predict's state is the actor memory run over the whole episode so far."""
+    model = small_model("MlpGruPolicy", cue_env(n_envs=1))
+    policy = model.policy
+    episode: list[np.ndarray] = []
+    checked = []
+
+    def check(local: dict[str, Any], _: dict[str, Any]) -> None:
+        episode.append(np.array(local["observations"][0]))
+        # The reference: the episode's observations in one chunk, from the initial state.
+        obs = th.as_tensor(np.stack(episode))
+        starts = th.zeros(len(episode))
+        starts[0] = 1.0
+        with th.no_grad():
+            _, reference = policy.get_distribution(obs, policy.initial_states(1).pi, starts)
+        for given, expected in zip(_leaves(local["states"]), _leaves(reference), strict=True):
+            np.testing.assert_allclose(given, expected, atol=1e-5)
+        checked.append(len(episode))
+        if local["done"]:
+            episode.clear()
+
+    mean_reward, _ = evaluate_policy(model, cue_env(n_envs=1, seed=5), n_eval_episodes=3, callback=check)
     assert 0.0 <= mean_reward <= 1.0
+    assert checked == [1, 2, 3, 4, 5] * 3  # three whole 5-step episodes, every step checked
 
 
 @pytest.mark.parametrize("policy", POLICIES)
@@ -229,16 +282,31 @@ def test_same_seed_same_run(policy: str) -> None:
     assert all(th.equal(a, b) for a, b in zip(first, second, strict=True))
 
 
+def truncated_cue_recall() -> gym.Env:
+    """CueRecall cut by a time limit after 3 steps, long before its query at step 9: every episode is truncated."""
+    return gym.wrappers.TimeLimit(CueRecall(delay=9), max_episode_steps=3)
+
+
 def test_timeout_bootstrap_uses_the_critic_memory() -> None:
-    """A truncated episode adds gamma * V(terminal obs) from the state that saw the episode."""
-    env = make_vec_env(lambda: gym.wrappers.TimeLimit(CueRecall(delay=9), max_episode_steps=3), n_envs=2, seed=0)
+    """A truncated episode adds gamma * V(terminal obs), valued by the critic memory that saw the whole episode."""
+    env = make_vec_env(truncated_cue_recall, n_envs=2, seed=0)
     model = small_model("MlpGruPolicy", env, n_steps=9, seq_len=9, batch_size=18, gamma=0.5)
     replay_errors(model)
-    rewards = model.rollout_buffer.rewards
+    buffer, policy = model.rollout_buffer, model.policy
     # CueRecall pays nothing before its query: every non-zero reward is a bootstrap, at truncations.
     truncation_rows = [2, 5, 8]
-    assert np.all(rewards[truncation_rows] != 0.0)
-    assert np.all(np.delete(rewards, truncation_rows, axis=0) == 0.0)
+    assert np.all(np.delete(buffer.rewards, truncation_rows, axis=0) == 0.0)
+    terminal = np.zeros(3, dtype=np.float32)  # the observation at step 3: no cue (step 0 only), no query (step 9)
+    for row in truncation_rows:
+        for env_index in range(2):
+            # The episode's three observations and then the terminal one, in one chunk from the initial state.
+            episode = np.concatenate([buffer.observations[row - 2 : row + 1, env_index], terminal[None]])
+            starts = th.tensor([1.0, 0.0, 0.0, 0.0])
+            with th.no_grad():
+                values = policy.predict_values(th.as_tensor(episode), policy.initial_states(1), starts).flatten()
+                from_reset = policy.predict_values(th.as_tensor(terminal[None]), policy.initial_states(1), th.ones(1))
+            assert abs(float(values[-1] - from_reset)) > 1e-4  # the test can tell the two states apart
+            assert buffer.rewards[row, env_index] == pytest.approx(0.5 * float(values[-1]), abs=1e-5)
 
 
 # --- errors that say what to change ------------------------------------------------------------------
@@ -294,5 +362,5 @@ def test_conflicting_critic_options_raise_value_error() -> None:
 
 
 def test_unknown_memory_option_raises_value_error() -> None:
-    with pytest.raises(ValueError, match="does not accept"):
+    with pytest.raises(ValueError, match="does not take .proj_size. in lstm_kwargs"):
         small_model("MlpGruPolicy", cue_env(), policy_kwargs=dict(lstm_kwargs=dict(proj_size=4)))

@@ -3,7 +3,7 @@
 from sb3_memory.memory.base import Memory, State
 from sb3_memory.memory.gru import GRUMemory
 from sb3_memory.memory.gtrxl import GTrXLMemory
-from sb3_memory.memory.lstm import LSTMMemory
+from sb3_memory.memory.lstm import LSTMMemory, LSTMState
 from sb3_memory.memory.neural_map import EgoNeuralMapMemory, NeuralMapMemory
 
-__all__ = ["EgoNeuralMapMemory", "GRUMemory", "GTrXLMemory", "LSTMMemory", "Memory", "NeuralMapMemory", "State"]
+__all__ = ["EgoNeuralMapMemory", "GRUMemory", "GTrXLMemory", "LSTMMemory", "LSTMState", "Memory", "NeuralMapMemory", "State"]

@@ -105,7 +105,7 @@ def map_state(fn: Callable[..., Any], state: State, *others: Any) -> Any:
         if any(not isinstance(other, (th.Tensor, np.ndarray)) for other in others):
             raise TypeError("the states do not have the same structure: a tensor faces a container")
         return fn(state, *others)
-    if any(type(other) is not type(state) or len(other) != len(state) for other in others):
+    if any(not _same_container(state, other) for other in others):
         raise TypeError(
             f"the states do not have the same structure: {type(state).__name__} of {len(state)} items "
             f"faces {[type(other).__name__ for other in others]}"
@@ -118,6 +118,12 @@ def map_state(fn: Callable[..., Any], state: State, *others: Any) -> Any:
             return type(state)(*mapped)
         return type(state)(mapped)
     raise TypeError(f"a memory state holds tensors, tuples, lists and dicts; got {type(state).__name__}")
+
+
+def _same_container(a: Any, b: Any) -> bool:
+    """Same container type and length; any two tuples match (an ``LSTMState`` and a plain ``(h, c)``)."""
+    same_type = type(a) is type(b) or (isinstance(a, tuple) and isinstance(b, tuple))
+    return same_type and len(a) == len(b)
 
 
 def state_leaves(state: State) -> list[th.Tensor]:

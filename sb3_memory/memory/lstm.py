@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import itertools
-from typing import Any, cast
+from typing import Any, NamedTuple, cast
 
 import torch as th
 from torch import nn
@@ -15,10 +15,24 @@ from sb3_memory.memory.base import Memory, State
 _REJECTED_LSTM_KWARGS = ("batch_first", "bidirectional", "input_size", "hidden_size", "num_layers")
 
 
+class LSTMState(NamedTuple):
+    """The state of an :class:`LSTMMemory`, batch first (sb3-contrib's is ``[num_layers, B, H]``).
+
+    A type of its own, so that a state in sb3-contrib's layout (a plain tuple) is told apart even
+    when ``num_layers`` equals the number of envs and the shapes agree.
+
+    :param h: hidden state ``[B, num_layers, H_out]``.
+    :param c: cell state ``[B, num_layers, H]``.
+    """
+
+    h: th.Tensor
+    c: th.Tensor
+
+
 class LSTMMemory(Memory):
     """A stacked LSTM as a memory.
 
-    The state is ``(h, c)``, each of shape ``[B, num_layers, hidden_size]`` (batch first, as the
+    The state is an :class:`LSTMState` ``(h, c)``, each of shape ``[B, num_layers, hidden_size]`` (batch first, as the
     protocol requires; ``nn.LSTM`` itself wants ``[num_layers, B, hidden_size]``).
 
     Training chunks may contain episode starts at any step. Instead of stepping through time, the
@@ -52,7 +66,7 @@ class LSTMMemory(Memory):
 
     def initial_state(self, batch_size: int, device: th.device | str = "cpu") -> State:
         """Zeros: ``(h, c)`` of shapes ``[B, L, H_out]`` and ``[B, L, H]``."""
-        return (
+        return LSTMState(
             th.zeros(batch_size, self.num_layers, self.output_dim, device=device),
             th.zeros(batch_size, self.num_layers, self.hidden_size, device=device),
         )
@@ -96,13 +110,13 @@ class LSTMMemory(Memory):
             new_h.append(h_l)
             new_c.append(c_l)
             layer_input = h_l
-        return layer_input.unsqueeze(0), (th.stack(new_h, dim=1), th.stack(new_c, dim=1))
+        return layer_input.unsqueeze(0), LSTMState(th.stack(new_h, dim=1), th.stack(new_c, dim=1))
 
     def _run(self, x: th.Tensor, state: State) -> tuple[th.Tensor, State]:
         """One ``nn.LSTM`` call; converts the batch-first state to the LSTM's layout and back."""
         h, c = cast(tuple[th.Tensor, th.Tensor], state)
         y, (h_n, c_n) = self.lstm(x, (h.transpose(0, 1).contiguous(), c.transpose(0, 1).contiguous()))
-        return y, (h_n.transpose(0, 1), c_n.transpose(0, 1))
+        return y, LSTMState(h_n.transpose(0, 1), c_n.transpose(0, 1))
 
     def _forward_subsequences(self, x: th.Tensor, state: State, episode_starts: th.Tensor) -> th.Tensor:
         """Outputs of a chunk with resets inside it, in one padded ``nn.LSTM`` call.

@@ -1,40 +1,29 @@
-"""MemoryPPO: sb3-contrib's RecurrentPPO for any memory, trained on whole chunks in one call."""
+"""MemoryPPO: recurrent PPO over any memory, trained on whole chunks in one call per minibatch."""
 
 from __future__ import annotations
 
+import io
+import pathlib
 import warnings
+import zipfile
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from sb3_contrib import RecurrentPPO
 from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import FloatSchedule, obs_as_tensor
+from stable_baselines3.common.utils import FloatSchedule, explained_variance, obs_as_tensor
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_memory.memory.base import index_state, state_batch_size
-from sb3_memory.policies import (
-    CnnGruPolicy,
-    CnnGTrXLPolicy,
-    CnnLstmPolicy,
-    EgoNeuralMapPolicy,
-    MemoryActorCriticPolicy,
-    MemoryStates,
-    MlpGruPolicy,
-    MlpGTrXLPolicy,
-    MlpLstmPolicy,
-    MultiInputGruPolicy,
-    MultiInputGTrXLPolicy,
-    MultiInputLstmPolicy,
-    NeuralMapPolicy,
-)
-from sb3_memory.ppo.buffers import MemoryDictRolloutBuffer, MemoryRolloutBuffer
+from sb3_memory.policies import POLICY_ALIASES, MemoryActorCriticPolicy, MemoryStates
+from sb3_memory.ppo.buffers import MemoryDictRolloutBuffer, MemoryRolloutBuffer, MemoryRolloutSamples
+from sb3_memory.ppo.loss import PPOLoss, ppo_loss
 
 SelfMemoryPPO = TypeVar("SelfMemoryPPO", bound="MemoryPPO")
 
@@ -65,25 +54,67 @@ def check_spaces(observation_space: spaces.Space, action_space: spaces.Space) ->
             )
 
 
-class MemoryPPO(RecurrentPPO):
+def _check_integer(name: str, value: Any, minimum: int, *, none_means: str | None = None) -> None:
+    """Raise a ValueError unless ``value`` is an integer >= ``minimum`` (or None where allowed)."""
+    if value is None and none_means is not None:
+        return
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < minimum:
+        allowed = f" (or None: {none_means})" if none_means else ""
+        raise ValueError(f"{name} must be an integer >= {minimum}{allowed}, got {value!r}")
+
+
+def _check_seq_len(seq_len: Any, n_steps: int) -> None:
+    if isinstance(seq_len, (bool, np.bool_)) or not isinstance(seq_len, (int, np.integer)) or not 1 <= seq_len <= n_steps:
+        raise ValueError(
+            f"seq_len must be an integer between 1 and n_steps={n_steps} (or None: min(64, n_steps)), got {seq_len!r}"
+        )
+
+
+def _check_model_file(path: Any) -> None:
+    """Refuse a missing or damaged model zip with a clear message before SB3 tries to read it."""
+    if isinstance(path, io.BufferedIOBase) or not isinstance(path, (str, pathlib.Path)):
+        return
+    path = pathlib.Path(path)
+    if not path.exists() and path.with_suffix(".zip").exists():
+        path = path.with_suffix(".zip")
+    if not path.is_file():
+        raise FileNotFoundError(f"model file {str(path)!r} not found")
+    damaged = f"{str(path)!r} is not a complete model zip (truncated or damaged?): save the model again"
+    try:
+        with zipfile.ZipFile(path) as archive:
+            missing = {"data", "policy.pth"} - set(archive.namelist())
+            bad_member = archive.testzip()
+    except (zipfile.BadZipFile, EOFError, OSError) as error:
+        raise ValueError(f"{damaged} ({error})") from error
+    if bad_member is not None:
+        raise ValueError(f"{damaged} (member {bad_member!r} is corrupt)")
+    if missing:
+        raise ValueError(f"{damaged} (it lacks {sorted(missing)})")
+
+
+class MemoryPPO(OnPolicyAlgorithm):
     """Recurrent PPO over any memory module: a drop-in for sb3-contrib's ``RecurrentPPO``.
 
     Takes the same arguments as ``RecurrentPPO`` (same defaults) plus ``seq_len``. Rollouts keep the
     memory states only at chunk starts; training draws minibatches of whole chunks and runs the
-    memory once per minibatch, with resets at episode starts inside the chunks.
+    memory once per minibatch, with resets at episode starts inside the chunks. The update is
+    PPO's clipped objective with every mean (and the advantage normalisation) over the real steps
+    of a minibatch, not the padding of a chunk cut short by ``n_steps``.
 
     :param policy: a memory policy: a name from :attr:`policy_aliases` (``"MlpLstmPolicy"``,
         ``"MlpGruPolicy"``, ...) or a subclass of :class:`~sb3_memory.policies.MemoryActorCriticPolicy`.
     :param env: the environment (a gymnasium env, a VecEnv or a registered id).
     :param learning_rate: learning rate, or a schedule of the remaining progress (1 to 0).
     :param n_steps: steps per env per rollout.
-    :param batch_size: transitions per minibatch, rounded down to whole chunks of ``seq_len``.
+    :param batch_size: transitions per minibatch, rounded down to whole chunks of ``seq_len``
+        (at least one chunk); None: the whole rollout as one minibatch.
     :param n_epochs: passes over the rollout per update.
     :param gamma: discount factor.
     :param gae_lambda: GAE lambda.
     :param clip_range: PPO clipping parameter (or schedule).
     :param clip_range_vf: value clipping parameter (or schedule); None disables it.
-    :param normalize_advantage: normalise advantages per minibatch.
+    :param normalize_advantage: normalise advantages per minibatch, over its real steps (left as
+        they are in a minibatch with a single real step).
     :param ent_coef: entropy coefficient.
     :param vf_coef: value-loss coefficient.
     :param max_grad_norm: gradient-norm clip.
@@ -102,19 +133,7 @@ class MemoryPPO(RecurrentPPO):
     :param _init_setup_model: build the networks now.
     """
 
-    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {  # type: ignore[assignment]
-        "MlpLstmPolicy": MlpLstmPolicy,
-        "CnnLstmPolicy": CnnLstmPolicy,
-        "MultiInputLstmPolicy": MultiInputLstmPolicy,
-        "MlpGruPolicy": MlpGruPolicy,
-        "CnnGruPolicy": CnnGruPolicy,
-        "MultiInputGruPolicy": MultiInputGruPolicy,
-        "MlpGTrXLPolicy": MlpGTrXLPolicy,
-        "CnnGTrXLPolicy": CnnGTrXLPolicy,
-        "MultiInputGTrXLPolicy": MultiInputGTrXLPolicy,
-        "NeuralMapPolicy": NeuralMapPolicy,
-        "EgoNeuralMapPolicy": EgoNeuralMapPolicy,
-    }
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = POLICY_ALIASES  # type: ignore[assignment]
     policy: MemoryActorCriticPolicy
     rollout_buffer: MemoryRolloutBuffer | MemoryDictRolloutBuffer  # type: ignore[assignment]
 
@@ -146,6 +165,15 @@ class MemoryPPO(RecurrentPPO):
         seq_len: int | None = None,
         _init_setup_model: bool = True,
     ) -> None:
+        _check_integer("n_steps", n_steps, 1)
+        _check_integer("batch_size", batch_size, 1, none_means="the whole rollout as one minibatch")
+        _check_integer("n_epochs", n_epochs, 1)
+        if seq_len is not None:
+            _check_seq_len(seq_len, n_steps)
+        if isinstance(clip_range, (int, float)) and clip_range <= 0:
+            raise ValueError(f"clip_range must be positive, got {clip_range!r}")
+        if isinstance(clip_range_vf, (int, float)) and clip_range_vf <= 0:
+            raise ValueError("clip_range_vf must be positive; pass None to disable value clipping")
         if env is not None:
             # Checked here so that a bad space gets a ValueError, not the base class's assert.
             env = maybe_make_env(env, verbose)
@@ -155,19 +183,13 @@ class MemoryPPO(RecurrentPPO):
             env,
             learning_rate=learning_rate,
             n_steps=n_steps,
-            batch_size=batch_size,
-            n_epochs=n_epochs,
             gamma=gamma,
             gae_lambda=gae_lambda,
-            clip_range=clip_range,
-            clip_range_vf=clip_range_vf,
-            normalize_advantage=normalize_advantage,
             ent_coef=ent_coef,
             vf_coef=vf_coef,
             max_grad_norm=max_grad_norm,
             use_sde=use_sde,
             sde_sample_freq=sde_sample_freq,
-            target_kl=target_kl,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,
@@ -175,7 +197,14 @@ class MemoryPPO(RecurrentPPO):
             seed=seed,
             device=device,
             _init_setup_model=False,
+            supported_action_spaces=_ACTION_SPACES,
         )
+        self.batch_size = batch_size
+        self.n_epochs = n_epochs
+        self.clip_range = clip_range
+        self.clip_range_vf = clip_range_vf
+        self.normalize_advantage = normalize_advantage
+        self.target_kl = target_kl
         self.seq_len = seq_len
         self._last_memory_states: MemoryStates | None = None
         if _init_setup_model:
@@ -189,8 +218,7 @@ class MemoryPPO(RecurrentPPO):
 
     def _resolved_seq_len(self) -> int:
         seq_len = min(64, self.n_steps) if self.seq_len is None else self.seq_len
-        if not isinstance(seq_len, (int, np.integer)) or not 1 <= seq_len <= self.n_steps:
-            raise ValueError(f"seq_len must be an integer between 1 and n_steps={self.n_steps}, got {seq_len!r}")
+        _check_seq_len(seq_len, self.n_steps)
         if self.batch_size is not None and self.batch_size % seq_len != 0:
             warnings.warn(
                 f"batch_size={self.batch_size} is not a multiple of seq_len={seq_len}: minibatches hold "
@@ -210,14 +238,10 @@ class MemoryPPO(RecurrentPPO):
             MemoryDictRolloutBuffer if isinstance(self.observation_space, spaces.Dict) else MemoryRolloutBuffer
         )
         self.rollout_buffer_kwargs = {**self.rollout_buffer_kwargs, "seq_len": seq_len}
-        # RecurrentPPO._setup_model sizes LSTM (h, c) states; the on-policy base builds buffer and
-        # policy from the classes set above.
-        OnPolicyAlgorithm._setup_model(self)
+        super()._setup_model()
         self._last_memory_states = self.policy.initial_states(self.n_envs)
         self.clip_range = FloatSchedule(self.clip_range)
         if self.clip_range_vf is not None:
-            if isinstance(self.clip_range_vf, (float, int)) and self.clip_range_vf <= 0:
-                raise ValueError("clip_range_vf must be positive; pass None to disable value clipping")
             self.clip_range_vf = FloatSchedule(self.clip_range_vf)
 
     def collect_rollouts(
@@ -229,8 +253,8 @@ class MemoryPPO(RecurrentPPO):
     ) -> bool:
         """Fill the rollout buffer, carrying the memory states of all envs step to step.
 
-        Overrides RecurrentPPO's, which assumes LSTM ``(h, c)`` tuples to store and to bootstrap
-        timeouts with.
+        As ``OnPolicyAlgorithm.collect_rollouts``, plus the memory states: passed to the policy at
+        every step, stored by the buffer at chunk starts, and used to bootstrap truncated episodes.
 
         :param env: the training VecEnv.
         :param callback: called at every step.
@@ -328,6 +352,89 @@ class MemoryPPO(RecurrentPPO):
             terminal_values = self.policy.predict_values(obs_tensor, terminal_states, starts)
         rewards[truncated] += self.gamma * terminal_values.reshape(-1).cpu().numpy()
 
+    def evaluate_samples(self, samples: MemoryRolloutSamples) -> tuple[th.Tensor, th.Tensor, th.Tensor | None]:
+        """Values ``[N]``, log-probabilities ``[N]`` and entropies of a minibatch, as training sees them.
+
+        :param samples: a minibatch of chunks from :meth:`MemoryRolloutBuffer.get`.
+        """
+        actions = samples.actions
+        if isinstance(self.action_space, spaces.Discrete):
+            # The buffer stores actions as float [N, 1]; the categorical distribution wants indices.
+            actions = actions.long().flatten()
+        values, log_prob, entropy = self.policy.evaluate_actions(
+            samples.observations, actions, samples.memory_states, samples.episode_starts
+        )
+        return values.flatten(), log_prob, entropy
+
+    def minibatch_loss(self, samples: MemoryRolloutSamples, clip_range: float, clip_range_vf: float | None) -> PPOLoss:
+        """The PPO loss of one minibatch under the current parameters (see :func:`~sb3_memory.ppo.loss.ppo_loss`).
+
+        :param samples: a minibatch of chunks.
+        :param clip_range: the current clipping parameter.
+        :param clip_range_vf: the current value clipping parameter, or None.
+        """
+        values, log_prob, entropy = self.evaluate_samples(samples)
+        return ppo_loss(
+            log_prob=log_prob,
+            old_log_prob=samples.old_log_prob,
+            values=values,
+            old_values=samples.old_values,
+            entropy=entropy,
+            advantages=samples.advantages,
+            returns=samples.returns,
+            real=samples.mask > 0,
+            clip_range=clip_range,
+            clip_range_vf=clip_range_vf,
+            ent_coef=self.ent_coef,
+            vf_coef=self.vf_coef,
+            normalize_advantage=self.normalize_advantage,
+        )
+
+    def train(self) -> None:
+        """``n_epochs`` passes of minibatch updates over the rollout buffer, then the logs SB3's PPO writes."""
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        clip_range = float(self.clip_range(self._current_progress_remaining))  # type: ignore[operator]
+        clip_range_vf = None if self.clip_range_vf is None else float(self.clip_range_vf(self._current_progress_remaining))  # type: ignore[operator]
+
+        history: list[PPOLoss] = []  # every minibatch's terms, read out once at the end (no sync per step)
+        epoch_kls: list[th.Tensor] = []
+        continue_training = True
+        for epoch in range(self.n_epochs):
+            epoch_kls = []
+            for samples in self.rollout_buffer.get(self.batch_size):
+                terms = self.minibatch_loss(samples, clip_range, clip_range_vf)
+                history.append(PPOLoss(*(term.detach() for term in terms)))
+                epoch_kls.append(terms.approx_kl)
+                if self.target_kl is not None and float(terms.approx_kl) > 1.5 * self.target_kl:
+                    continue_training = False
+                    if self.verbose >= 1:
+                        print(f"Early stopping at step {epoch} due to reaching max kl: {float(terms.approx_kl):.2f}")
+                    break
+                self.policy.optimizer.zero_grad()
+                terms.loss.backward()
+                th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+                self.policy.optimizer.step()
+            self._n_updates += 1
+            if not continue_training:
+                break
+
+        means = {name: float(th.stack([getattr(terms, name) for terms in history]).mean()) for name in PPOLoss._fields}
+        explained_var = explained_variance(self.rollout_buffer.values.flatten(), self.rollout_buffer.returns.flatten())
+        self.logger.record("train/entropy_loss", means["entropy_loss"])
+        self.logger.record("train/policy_gradient_loss", means["policy_loss"])
+        self.logger.record("train/value_loss", means["value_loss"])
+        self.logger.record("train/approx_kl", float(th.stack(epoch_kls).mean()))
+        self.logger.record("train/clip_fraction", means["clip_fraction"])
+        self.logger.record("train/loss", float(history[-1].loss))
+        self.logger.record("train/explained_variance", explained_var)
+        if hasattr(self.policy, "log_std"):
+            self.logger.record("train/std", th.exp(self.policy.log_std).mean().item())
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/clip_range", clip_range)
+        if clip_range_vf is not None:
+            self.logger.record("train/clip_range_vf", clip_range_vf)
+
     def learn(
         self: SelfMemoryPPO,
         total_timesteps: int,
@@ -354,6 +461,26 @@ class MemoryPPO(RecurrentPPO):
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
+
+    @classmethod
+    def load(cls, path: Any, *args: Any, **kwargs: Any) -> Any:  # type: ignore[override]
+        """SB3's ``load``, with a clear error for a missing or truncated zip; see ``BaseAlgorithm.load``.
+
+        :param path: the model zip (a path, or a file-like object).
+        :param args: further arguments of ``BaseAlgorithm.load`` (``env``, ``device``, ...).
+        :param kwargs: further keyword arguments of ``BaseAlgorithm.load``.
+        """
+        _check_model_file(path)
+        return super().load(path, *args, **kwargs)
+
+    def set_parameters(self, *args: Any, **kwargs: Any) -> None:
+        """SB3's ``set_parameters``; then the optimizer implementation is chosen for this machine.
+
+        A saved optimizer state carries the ``fused`` flag of the machine that saved it; it is
+        decided again here (see :meth:`MemoryActorCriticPolicy.choose_optimizer_implementation`).
+        """
+        super().set_parameters(*args, **kwargs)
+        self.policy.choose_optimizer_implementation()
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_last_memory_states"]
