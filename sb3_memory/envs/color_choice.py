@@ -10,13 +10,14 @@ pixels in front of it (the blue rectangle of Fig. 5.4).
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
+from sb3_memory.envs import grid
 from sb3_memory.envs.base import (
     HEADING_STEPS,
     OBSERVATION_KEY,
@@ -27,7 +28,7 @@ from sb3_memory.envs.base import (
     position_signals,
 )
 
-FORWARD, LEFT, RIGHT = 0, 1, 2
+FORWARD, LEFT, RIGHT = grid.FORWARD, grid.TURN_LEFT, grid.TURN_RIGHT  # the actions
 
 # Goal colours, in goal order (goal i always has colour i, so a colour names a goal across trials).
 GOAL_COLOURS = np.array(
@@ -67,25 +68,7 @@ def placement_is_open(goals: tuple[tuple[int, int], ...], room_size: int) -> boo
     Placements that fail (a corner cell walled in by two goals, say) would leave a goal unreachable
     or trap a start cell, so :meth:`ColorChoice.sample_task` never draws them.
     """
-    blocked = set(goals)
-    free = [(r, c) for r in range(room_size) for c in range(room_size) if (r, c) not in blocked]
-    if not free:
-        return False
-    seen = {free[0]}
-    queue = deque([free[0]])
-    touched: set[tuple[int, int]] = set()
-    while queue:
-        row, col = queue.popleft()
-        for d_row, d_col in HEADING_STEPS.tolist():
-            nxt = (row + d_row, col + d_col)
-            if not (0 <= nxt[0] < room_size and 0 <= nxt[1] < room_size):
-                continue
-            if nxt in blocked:
-                touched.add(nxt)
-            elif nxt not in seen:
-                seen.add(nxt)
-                queue.append(nxt)
-    return len(seen) == len(free) and touched == blocked
+    return grid.placement_is_open(np.ones((room_size, room_size), dtype=bool), goals)
 
 
 def placement_in_test_split(goals: tuple[tuple[int, int], ...], room_size: int, test_fraction: float) -> bool:
@@ -210,7 +193,6 @@ class ColorChoice(TaskEnv[Any, np.int64]):
         self._view_rows = ahead * forward_steps[:, 0, None, None] + right * right_steps[:, 0, None, None]
         self._view_cols = ahead * forward_steps[:, 1, None, None] + right * right_steps[:, 1, None, None]
         self._pad = max(self.view_depth, self.view_width // 2)
-        self._steps = HEADING_STEPS.tolist()
 
         self._views = np.zeros((4, self.room_size, self.room_size, self.view_depth, self.view_width, 3), np.float32)
         self._views_task: ColorChoiceTask | None = None
@@ -299,7 +281,7 @@ class ColorChoice(TaskEnv[Any, np.int64]):
         row, col, heading = self._row, self._col, self._heading
         goal = -1
         if action == FORWARD:
-            d_row, d_col = self._steps[heading]
+            d_row, d_col = grid.STEPS[heading]
             next_row, next_col = row + d_row, col + d_col
             if 0 <= next_row < self.room_size and 0 <= next_col < self.room_size:
                 self._row, self._col = next_row, next_col
@@ -353,11 +335,19 @@ class ColorChoice(TaskEnv[Any, np.int64]):
         return image
 
 
-def oracle_action(env: ColorChoice) -> int:
-    """The first action of a shortest path to the good goal (BFS over cells and headings).
+@lru_cache(maxsize=4096)
+def _goal_distances(room_size: int, goal: tuple[int, int], blocked: frozenset[tuple[int, int]]) -> np.ndarray:
+    distance = grid.turn_move_distances(np.ones((room_size, room_size), dtype=bool), goal, blocked)
+    distance.setflags(write=False)
+    return distance
 
-    The other goals count as walls (entering one would end the episode with -1). Reads the hidden
-    task; returns ``FORWARD`` when the good goal cannot be reached.
+
+def oracle_action(env: ColorChoice) -> int:
+    """The first action of a shortest path to the good goal (over cells and headings).
+
+    The other goals count as walls (entering one would end the episode with -1). Ties go to the
+    lowest action (forward, then left). Reads the hidden task; returns ``FORWARD`` when the good
+    goal cannot be reached.
 
     :param env: a :class:`ColorChoice` (or a wrapper of one) after ``reset``.
     """
@@ -365,26 +355,8 @@ def oracle_action(env: ColorChoice) -> int:
     task = base.task
     if task is None:
         raise ValueError("reset the env before asking the oracle")
-    size, steps = base.room_size, base._steps
     target = task.goals[task.good]
-    blocked = set(task.goals) - {target}
-    start = (base._row, base._col, base._heading)
-    first: dict[tuple[int, int, int], int] = {start: -1}
-    queue = deque([start])
-    while queue:
-        state = queue.popleft()
-        row, col, heading = state
-        d_row, d_col = steps[heading]
-        successors = (
-            (FORWARD, (row + d_row, col + d_col, heading)),
-            (LEFT, (row, col, (heading - 1) % 4)),
-            (RIGHT, (row, col, (heading + 1) % 4)),
-        )
-        for action, nxt in successors:
-            if not (0 <= nxt[0] < size and 0 <= nxt[1] < size) or (nxt[0], nxt[1]) in blocked or nxt in first:
-                continue
-            first[nxt] = action if first[state] < 0 else first[state]
-            if (nxt[0], nxt[1]) == target:
-                return first[nxt]
-            queue.append(nxt)
-    return FORWARD
+    blocked = frozenset(task.goals) - {target}
+    distance = _goal_distances(base.room_size, target, blocked)
+    free = np.ones((base.room_size, base.room_size), dtype=bool)
+    return grid.turn_move_action(distance, free, base._row, base._col, base._heading, blocked)

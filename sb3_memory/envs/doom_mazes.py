@@ -40,28 +40,28 @@ The tasks differ only in what entering a tower does (:class:`IndicatorMaze`, :cl
 
 from __future__ import annotations
 
-from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
 
+from sb3_memory.envs import grid
 from sb3_memory.envs.base import (
     EGO_MOTION_KEY,
     HEADING_KEY,
-    HEADING_STEPS,
     OBSERVATION_KEY,
     POSITION_KEY,
     TaskEnv,
     add_position_signals,
 )
+from sb3_memory.envs.grid import EGO_STILL, STEPS, UNREACHABLE, bfs_distances, cell_successors, grid_step, shortest_paths
 from sb3_memory.envs.maze import sample_maze
 from sb3_memory.envs.raycast import first_person_views, ray_angles
 
 RED, GREEN = 0, 1
-FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2
+FORWARD, TURN_LEFT, TURN_RIGHT = grid.FORWARD, grid.TURN_LEFT, grid.TURN_RIGHT  # the actions
 EMPTY, WALL, TORCH, RED_TOWER, GREEN_TOWER = 0, 1, 2, 3, 4
 
 # Colours [torch colour, material, side, rgb]; the second side is darker, as a lit Doom wall is.
@@ -79,11 +79,6 @@ _TORCH_COLOURS = np.array([[1.0, 0.45, 0.1], [0.55, 1.0, 0.1]], dtype=np.float32
 PALETTE = np.stack([_BASE_COLOURS.copy(), _BASE_COLOURS.copy()])
 PALETTE[:, TORCH] = _TORCH_COLOURS
 PALETTE = np.stack([PALETTE, PALETTE * 0.75], axis=2)  # [2, 5, 2, 3]
-
-# Ego-motion (forward, right, turn) of each action that is taken, and of a teleport (a new start).
-_EGO_FORWARD = np.array([1.0, 0.0, 0.0], dtype=np.float32)
-_EGO_TURN = {TURN_LEFT: np.array([0.0, 0.0, -1.0], dtype=np.float32), TURN_RIGHT: np.array([0.0, 0.0, 1.0], dtype=np.float32)}
-_EGO_NONE = np.zeros(3, dtype=np.float32)
 
 Block = tuple[int, int]
 
@@ -239,16 +234,15 @@ class DoomMaze(TaskEnv[Any, np.int64]):
         """Start, heading, torch and towers in ``walls``; None when this maze cannot hold them."""
         n = (walls.shape[0] - 1) // 2
         start = (2 * (n // 2) + 1, 2 * (n // 2) + 1)
-        parent = _bfs_parents(walls, start)
         headings = list(range(4))
         green: Block | None = None
         if self.green_next_to_start:
-            open_sides = [h for h in range(4) if not walls[start[0] + HEADING_STEPS[h][0], start[1] + HEADING_STEPS[h][1]]]
+            open_sides = [h for h in range(4) if not walls[start[0] + STEPS[h][0], start[1] + STEPS[h][1]]]
             green_side = open_sides[int(rng.integers(len(open_sides)))]
-            green = (start[0] + 2 * int(HEADING_STEPS[green_side][0]), start[1] + 2 * int(HEADING_STEPS[green_side][1]))
+            green = (start[0] + 2 * STEPS[green_side][0], start[1] + 2 * STEPS[green_side][1])
             headings.remove(green_side)  # the green tower must not hide the torch
         heading = headings[int(rng.integers(len(headings)))]
-        d_row, d_col = (int(v) for v in HEADING_STEPS[heading])
+        d_row, d_col = STEPS[heading]
         row, col = start
         in_sight = set()
         while not walls[row + d_row, col + d_col]:
@@ -267,9 +261,10 @@ class DoomMaze(TaskEnv[Any, np.int64]):
         if green is not None:
             red = free[int(rng.integers(len(free)))]
             return DoomMazeTask(walls, start, heading, torch, torch_color, red, green)
+        path_to_start = _paths_to(walls, start)
         for _ in range(50):  # rejection: neither tower may lie on the path from the start to the other
             first, second = (free[i] for i in rng.choice(len(free), size=2, replace=False))
-            if not _on_path(parent, first, second) and not _on_path(parent, second, first):
+            if first not in path_to_start(second) and second not in path_to_start(first):
                 return DoomMazeTask(walls, start, heading, torch, torch_color, first, second)
         return None
 
@@ -332,29 +327,22 @@ class DoomMaze(TaskEnv[Any, np.int64]):
         self._visit()
         self._distance_cache = {}
         self._reset_task_state()
-        return self._observation(_EGO_NONE), self._info()
+        return self._observation(EGO_STILL), self._info()
 
     def step(self, action: np.int64 | int) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         action = int(action)
-        ego = _EGO_NONE
-        reward, terminated = 0.0, False
-        if action == FORWARD:
-            d_row, d_col = _STEPS[self._heading]
-            row, col = self._row + d_row, self._col + d_col
-            if not self._walls[row, col]:
-                self._row, self._col = row, col
-                ego = _EGO_FORWARD
-                self._visit()
-                tower = self._towers[row, col]
-                if tower:
-                    reward, terminated, teleported = self._enter_tower(RED if tower == RED_TOWER else GREEN)
-                    if teleported:
-                        ego = _EGO_NONE  # a jump to the start, reported like a reset
-        elif action in (TURN_LEFT, TURN_RIGHT):
-            self._heading = (self._heading + (1 if action == TURN_RIGHT else -1)) % 4
-            ego = _EGO_TURN[action]
-        else:
+        if action not in (FORWARD, TURN_LEFT, TURN_RIGHT):
             raise ValueError(f"action must be 0 (forward), 1 (turn left) or 2 (turn right), got {action}")
+        reward, terminated = 0.0, False
+        row, col, self._heading, ego = grid_step(self._walls, self._row, self._col, self._heading, action)
+        if (row, col) != (self._row, self._col):
+            self._row, self._col = row, col
+            self._visit()
+            tower = self._towers[row, col]
+            if tower:
+                reward, terminated, teleported = self._enter_tower(RED if tower == RED_TOWER else GREEN)
+                if teleported:
+                    ego = EGO_STILL  # a jump to the start, reported like a reset
         self._t += 1
         truncated = not terminated and self._t >= self.horizon
         return self._observation(ego), reward, terminated, truncated, self._info()
@@ -427,10 +415,11 @@ class DoomMaze(TaskEnv[Any, np.int64]):
         """
         key = (target, avoid)
         if key not in self._distance_cache:
-            blocked = self._walls.copy()
+            free = ~self._walls
             if avoid is not None:
-                blocked[avoid] = True
-            self._distance_cache[key] = _bfs_distances(blocked, target)
+                free[avoid] = False
+            distance = bfs_distances(cell_successors(free), target[0] * free.shape[1] + target[1])
+            self._distance_cache[key] = np.where(distance == UNREACHABLE, -1, distance).reshape(free.shape)
         return self._distance_cache[key]
 
     def render(self) -> np.ndarray | None:
@@ -447,52 +436,27 @@ class DoomMaze(TaskEnv[Any, np.int64]):
         image = image.repeat(scale, axis=0).repeat(scale, axis=1)
         top, left = self._row * scale, self._col * scale
         image[top + 1 : top + scale - 1, left + 1 : left + scale - 1] = (250, 210, 0)
-        d_row, d_col = _STEPS[self._heading]
+        d_row, d_col = STEPS[self._heading]
         centre = scale // 2
         mark_row, mark_col = top + centre + d_row * (centre - 2), left + centre + d_col * (centre - 2)
         image[mark_row - 1 : mark_row + 1, mark_col - 1 : mark_col + 1] = (0, 0, 0)
         return image
 
 
-_STEPS = tuple((int(d_row), int(d_col)) for d_row, d_col in HEADING_STEPS)
+def _paths_to(walls: np.ndarray, root: Block) -> Callable[[Block], set[Block]]:
+    """A function giving the open blocks of a shortest path from a block to ``root`` (both ends included).
 
+    In a perfect maze that is the one path between the two.
+    """
+    width = walls.shape[1]
+    _, path = shortest_paths(cell_successors(~walls), root[0] * width + root[1])
 
-def _bfs_parents(walls: np.ndarray, source: Block) -> dict[Block, Block | None]:
-    """The BFS tree of the open blocks from ``source`` (in a perfect maze: the unique paths)."""
-    parent: dict[Block, Block | None] = {source: None}
-    queue = deque([source])
-    while queue:
-        row, col = queue.popleft()
-        for d_row, d_col in _STEPS:
-            nxt = (row + d_row, col + d_col)
-            if not walls[nxt] and nxt not in parent:
-                parent[nxt] = (row, col)
-                queue.append(nxt)
-    return parent
+    def path_to_root(block: Block) -> set[Block]:
+        found = path(block[0] * width + block[1])
+        assert found is not None, f"block {block} cannot reach {root}"
+        return {block} | {divmod(state, width) for state in found[1]}
 
-
-def _on_path(parent: dict[Block, Block | None], block: Block, target: Block) -> bool:
-    """Whether ``block`` lies on the BFS-tree path from the root to ``target``."""
-    node: Block | None = target
-    while node is not None:
-        if node == block:
-            return True
-        node = parent[node]
-    return False
-
-
-def _bfs_distances(blocked: np.ndarray, target: Block) -> np.ndarray:
-    distance = np.full(blocked.shape, -1, dtype=np.int64)
-    distance[target] = 0
-    queue = deque([target])
-    while queue:
-        row, col = queue.popleft()
-        for d_row, d_col in _STEPS:
-            nxt = (row + d_row, col + d_col)
-            if not blocked[nxt] and distance[nxt] < 0:
-                distance[nxt] = distance[row, col] + 1
-                queue.append(nxt)
-    return distance
+    return path_to_root
 
 
 class IndicatorMaze(DoomMaze):
@@ -644,7 +608,7 @@ def oracle_action(env: Any) -> int:
     here = distance[row, col]
     heading = maze.agent_heading
     for side in (heading, (heading + 1) % 4, (heading + 3) % 4, (heading + 2) % 4):
-        d_row, d_col = _STEPS[side]
+        d_row, d_col = STEPS[side]
         if here > 0 and distance[row + d_row, col + d_col] == here - 1:
             break
     else:

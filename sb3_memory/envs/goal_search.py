@@ -63,7 +63,6 @@ start included). With ``position_signals=True`` the observation is a Dict with t
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -78,6 +77,7 @@ from sb3_memory.envs.base import (
     grid_ego_motion,
     position_signals,
 )
+from sb3_memory.envs.grid import shortest_paths, turn_move_successors
 from sb3_memory.envs.maze import sample_maze
 
 TRAIN_EPISODE_STEPS = 100
@@ -134,54 +134,9 @@ class GoalSearchTask:
         return self.red_goal if self.indicator == BLUE else self.teal_goal
 
 
-def _search(
-    walls: np.ndarray,
-    cell: tuple[int, int],
-    heading: int,
-    goal: tuple[int, int] | None = None,
-    avoid: tuple[int, int] | None = None,
-) -> tuple[list[int], list[int], list[int], int]:
-    """Breadth-first search over (square, heading) states with the four actions of :class:`GoalSearch`.
-
-    States are flat indices ``(row * S + col) * 4 + heading``.
-
-    :param goal: stop at the first state on this square (None: search everything reachable).
-    :param avoid: a square never entered.
-    :return: per state the number of actions (-1: not reached), the previous state and the action
-        taken from it; and the state found on ``goal`` (-1 if none).
-    """
-    size = walls.shape[0]
-    blocked = walls.ravel().tolist()
-    if avoid is not None:
-        blocked[avoid[0] * size + avoid[1]] = True
-    square_steps = [int(d_row) * size + int(d_col) for d_row, d_col in HEADING_STEPS]
-    goal_square = -1 if goal is None else goal[0] * size + goal[1]
-    distance = [-1] * (size * size * 4)
-    previous = [-1] * len(distance)
-    action_taken = [-1] * len(distance)
-    first = (cell[0] * size + cell[1]) * 4 + heading
-    distance[first] = 0
-    queue = deque([first])
-    while queue:
-        state = queue.popleft()
-        square, head = divmod(state, 4)
-        if square == goal_square:
-            return distance, previous, action_taken, state
-        step = square_steps[head]
-        successors = (
-            (square + step, head, FORWARD),
-            (square - step, head, BACKWARD),
-            (square, (head - 1) % 4, TURN_LEFT),
-            (square, (head + 1) % 4, TURN_RIGHT),
-        )
-        for next_square, next_head, action in successors:
-            nxt = next_square * 4 + next_head
-            if distance[nxt] < 0 and not blocked[next_square]:
-                distance[nxt] = distance[state] + 1
-                previous[nxt] = state
-                action_taken[nxt] = action
-                queue.append(nxt)
-    return distance, previous, action_taken, -1
+def _state(walls: np.ndarray, cell: tuple[int, int], heading: int) -> int:
+    """The index of ``(cell, heading)`` in the successor tables of :func:`~sb3_memory.envs.grid.turn_move_successors`."""
+    return (int(cell[0]) * walls.shape[1] + int(cell[1])) * 4 + int(heading)
 
 
 def plan_actions(
@@ -191,14 +146,13 @@ def plan_actions(
 
     :return: the actions, or None if ``goal`` cannot be reached.
     """
-    _, previous, action_taken, state = _search(walls, cell, heading, goal, avoid)
-    if state < 0:
-        return None
-    actions = []
-    while previous[state] >= 0:
-        actions.append(action_taken[state])
-        state = previous[state]
-    return actions[::-1]
+    enterable = ~walls
+    if avoid is not None:
+        enterable[avoid] = False
+    successors = turn_move_successors(~walls, enterable, backward=True)  # columns: FORWARD, BACKWARD, TURN_LEFT, TURN_RIGHT
+    _, path = shortest_paths(successors, _state(walls, goal, 0) + np.arange(4))
+    plan = path(_state(walls, cell, heading))
+    return None if plan is None else plan[0]
 
 
 class GoalSearch(TaskEnv[Any, np.int64]):
@@ -278,9 +232,11 @@ class GoalSearch(TaskEnv[Any, np.int64]):
         """
         size = walls.shape[0]
         start = start_cell(size)
-        distance, previous, _, _ = _search(walls, start, START_HEADING)
-        per_heading = np.array(distance).reshape(size, size, 4)
-        per_heading[per_heading < 0] = np.iinfo(per_heading.dtype).max  # unreached
+        # Every move has an inverse (forward/backward, left/right), so the fewest actions to the start
+        # state are the fewest from it, and a path from a cell to the start is one from the start, reversed.
+        successors = turn_move_successors(~walls, backward=True)
+        distance, path = shortest_paths(successors, _state(walls, start, START_HEADING))
+        per_heading = distance.reshape(size, size, 4)
         cost, heading = per_heading.min(axis=2), per_heading.argmin(axis=2)
         cells = [
             (row, col)
@@ -292,13 +248,11 @@ class GoalSearch(TaskEnv[Any, np.int64]):
             return None
 
         def plan_squares(cell: tuple[int, int], last_heading: int) -> set[int]:
-            """The squares that the shortest plan to ``cell`` passes, as flat indices."""
-            squares = set()
-            state = (cell[0] * size + cell[1]) * 4 + int(last_heading)
-            while state >= 0:
-                squares.add(state // 4)
-                state = previous[state]
-            return squares
+            """The squares that a shortest plan to ``cell`` passes, as flat indices (in a tree maze, every one does)."""
+            state = _state(walls, cell, last_heading)
+            found = path(state)
+            assert found is not None, f"{cell} is within reach"
+            return {state // 4} | {entered // 4 for entered in found[1]}
 
         for _ in range(50):
             first, second = rng.choice(len(cells), 2, replace=False)

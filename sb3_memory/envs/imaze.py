@@ -21,10 +21,12 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from sb3_memory.envs.base import HEADING_STEPS, TaskEnv, add_position_signals, position_signals
-from sb3_memory.envs.grid import heading_arrow, turn_move_distances
+from sb3_memory.envs import grid
+from sb3_memory.envs.base import TaskEnv, add_position_signals, position_signals
+from sb3_memory.envs.grid import EGO_STILL, STEPS, grid_step, heading_arrow, turn_move_action, turn_move_distances
 
-FORWARD, TURN_LEFT, TURN_RIGHT, NOOP = 0, 1, 2, 3
+# The actions: those of every forward/turn grid env, and a no-op.
+FORWARD, TURN_LEFT, TURN_RIGHT, NOOP = grid.FORWARD, grid.TURN_LEFT, grid.TURN_RIGHT, 3
 GREEN, RED = 0, 1  # the task: indicator colour; green -> bottom-left goal, red -> bottom-right goal
 
 # Channels of an observed pixel. A free cell has none set; occluded pixels (behind the first wall)
@@ -34,11 +36,6 @@ WALL_CHANNEL, GREEN_CHANNEL, RED_CHANNEL = 0, 1, 2
 # Thesis defaults per maze size: horizon, and the shaping reward of the central column.
 THESIS_HORIZONS = {9: 150, 15: 350}
 THESIS_SHAPING = {9: 0.0, 15: 0.01}
-
-_EGO_STILL = np.zeros(3, dtype=np.float32)
-_EGO_FORWARD = np.array([1.0, 0.0, 0.0], dtype=np.float32)
-_EGO_LEFT = np.array([0.0, 0.0, -1.0], dtype=np.float32)
-_EGO_RIGHT = np.array([0.0, 0.0, 1.0], dtype=np.float32)
 
 
 def imaze_walls(size: int) -> np.ndarray:
@@ -63,7 +60,7 @@ def _view_tables(size: int) -> tuple[np.ndarray, np.ndarray]:
     sees = np.zeros((size, size, 4), dtype=bool)
     for row, col in np.argwhere(~walls).tolist():
         for heading in range(4):
-            d_row, d_col = HEADING_STEPS[heading].tolist()
+            d_row, d_col = STEPS[heading]
             for distance in range(size):
                 r, c = row + distance * d_row, col + distance * d_col
                 if walls[r, c]:  # the border guarantees a wall before leaving the grid
@@ -228,7 +225,7 @@ class IMaze(TaskEnv[Any, np.int64]):
         self._column_visited[:] = False
         self._success = self._goal_reached = False
         self._indicator_seen = bool(self._sees_indicator[self._row, self._col, self._heading])
-        return self._observation(_EGO_STILL), self._info()
+        return self._observation(EGO_STILL), self._info()
 
     def step(self, action: np.int64 | int) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         action = int(action)
@@ -237,26 +234,16 @@ class IMaze(TaskEnv[Any, np.int64]):
         self._t += 1
         reward = 0.0
         terminated = False
-        ego = _EGO_STILL
-        if action == FORWARD:
-            d_row, d_col = HEADING_STEPS[self._heading]
-            row, col = self._row + int(d_row), self._col + int(d_col)
-            if not self._walls[row, col]:
-                self._row, self._col = row, col
-                ego = _EGO_FORWARD
-                if col == self._centre and not self._column_visited[row]:
-                    self._column_visited[row] = True
-                    reward += self.shaping_reward
-                if row == self.size - 2 and col in (1, self.size - 2):
-                    terminated = self._goal_reached = True
-                    self._success = (row, col) == self.goal_cells[self._task]
-                    reward += float(self._success)
-        elif action == TURN_LEFT:
-            self._heading = (self._heading + 3) % 4
-            ego = _EGO_LEFT
-        elif action == TURN_RIGHT:
-            self._heading = (self._heading + 1) % 4
-            ego = _EGO_RIGHT
+        row, col, self._heading, ego = grid_step(self._walls, self._row, self._col, self._heading, action)
+        if (row, col) != (self._row, self._col):
+            self._row, self._col = row, col
+            if col == self._centre and not self._column_visited[row]:
+                self._column_visited[row] = True
+                reward += self.shaping_reward
+            if row == self.size - 2 and col in (1, self.size - 2):
+                terminated = self._goal_reached = True
+                self._success = (row, col) == self.goal_cells[self._task]
+                reward += float(self._success)
         if self._sees_indicator[self._row, self._col, self._heading]:
             self._indicator_seen = True
         truncated = not terminated and self._t >= self.horizon
@@ -271,7 +258,7 @@ class IMaze(TaskEnv[Any, np.int64]):
             return None
         cell = 16
         colours = np.where(self._walls[..., None], 0, 255).astype(np.uint8).repeat(3, axis=2)
-        d_row, d_col = HEADING_STEPS[self._heading].tolist()
+        d_row, d_col = STEPS[self._heading]
         row, col = self._row, self._col
         while not self._walls[row, col]:
             colours[row, col] = (255, 240, 170)
@@ -294,10 +281,5 @@ def oracle_action(env: IMaze) -> int:
     :param env: an :class:`IMaze` after ``reset``.
     """
     env = env.unwrapped  # type: ignore[assignment]
-    dist = _goal_distances(env.size, env.task)
-    row, col, heading = env._row, env._col, env._heading
-    d_row, d_col = HEADING_STEPS[heading].tolist()
-    front = (row + d_row, col + d_col)
-    forward = dist[front[0], front[1], heading] if not env._walls[front] else dist[row, col, heading]
-    left, right = dist[row, col, (heading + 3) % 4], dist[row, col, (heading + 1) % 4]
-    return int(np.argmin([forward, left, right]))  # FORWARD, TURN_LEFT, TURN_RIGHT; ties prefer moving
+    other = frozenset({env.goal_cells[1 - env.task]})
+    return turn_move_action(_goal_distances(env.size, env.task), ~env._walls, env._row, env._col, env._heading, other)

@@ -15,7 +15,6 @@ either side), each a one-hot of free / wall / object / collected object.
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
@@ -23,20 +22,16 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from sb3_memory.envs import grid
 from sb3_memory.envs.base import HEADING_STEPS, TaskEnv, add_position_signals, in_test_split, position_signals
-from sb3_memory.envs.grid import heading_arrow, turn_move_distances
+from sb3_memory.envs.grid import EGO_STILL, grid_step, heading_arrow, turn_move_distances
 
-FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2
+FORWARD, TURN_LEFT, TURN_RIGHT = grid.FORWARD, grid.TURN_LEFT, grid.TURN_RIGHT  # the actions
 
 # Cell types of the observation grid; OUTSIDE (beyond the border wall) is observed as all zeros.
 OUTSIDE, FREE, WALL, OBJECT, COLLECTED = 0, 1, 2, 3, 4
 N_CHANNELS = 4  # free, wall, object, collected object
 _ONE_HOT = np.eye(5, dtype=np.float32)[1:]  # [channel, type]: column `type` is that type's pixel
-
-_EGO_STILL = np.zeros(3, dtype=np.float32)
-_EGO_FORWARD = np.array([1.0, 0.0, 0.0], dtype=np.float32)
-_EGO_LEFT = np.array([0.0, 0.0, -1.0], dtype=np.float32)
-_EGO_RIGHT = np.array([0.0, 0.0, 1.0], dtype=np.float32)
 
 
 @dataclass(frozen=True)
@@ -69,23 +64,9 @@ def placement_is_open(size: int, cells: tuple[tuple[int, int], ...]) -> bool:
     True when the object-free cells are connected and every object borders one of them; else some
     object can only be entered through another, which would make the sequence unfinishable.
     """
-    occupied = np.zeros((size + 2, size + 2), dtype=bool)
-    occupied[0, :] = occupied[-1, :] = occupied[:, 0] = occupied[:, -1] = True  # border wall
-    for row, col in cells:
-        occupied[row, col] = True
-    start = tuple(np.argwhere(~occupied)[0].tolist())
-    seen = {start}
-    queue = deque([start])
-    while queue:
-        row, col = queue.popleft()
-        for d_row, d_col in HEADING_STEPS.tolist():
-            nxt = (row + d_row, col + d_col)
-            if not occupied[nxt] and nxt not in seen:
-                seen.add(nxt)
-                queue.append(nxt)
-    if len(seen) != size * size - len(cells):
-        return False
-    return all(any(not occupied[row + d_row, col + d_col] for d_row, d_col in HEADING_STEPS.tolist()) for row, col in cells)
+    free = np.zeros((size + 2, size + 2), dtype=bool)
+    free[1:-1, 1:-1] = True  # inside the border wall
+    return grid.placement_is_open(free, cells)
 
 
 @lru_cache(maxsize=16)
@@ -294,7 +275,7 @@ class MetaFetch(TaskEnv[Any, np.int64]):
         self._t = 0
         self._paid = 0
         self._fetched = self._completions = self._resets = 0
-        return self._observation(_EGO_STILL), self._info()
+        return self._observation(EGO_STILL), self._info()
 
     def step(self, action: np.int64 | int) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         action = int(action)
@@ -302,34 +283,24 @@ class MetaFetch(TaskEnv[Any, np.int64]):
             raise ValueError(f"action must be in 0..2, got {action}")
         self._t += 1
         reward = 0.0
-        ego = _EGO_STILL
-        if action == FORWARD:
-            d_row, d_col = HEADING_STEPS[self._heading]
-            row, col = self._row + int(d_row), self._col + int(d_col)
-            if not self._walls[row, col]:
-                self._row, self._col = row, col
-                ego = _EGO_FORWARD
-                rank = int(self._rank[row, col])
-                if rank == self._progress:  # the next right object
-                    self._types[self._object_index[rank]] = COLLECTED
-                    self._progress += 1
-                    if rank == self._paid:  # first correct collection in this pass
-                        self._paid += 1
-                        self._fetched += 1
-                        reward = 1.0
-                    if self._progress == self.n_objects:  # sequence complete: everything resets
-                        self._completions += 1
-                        self._paid = 0
-                        self._reset_objects()
-                elif rank > self._progress and self._progress > 0:  # a wrong object: the collected ones reset
-                    self._resets += 1
+        row, col, self._heading, ego = grid_step(self._walls, self._row, self._col, self._heading, action)
+        if (row, col) != (self._row, self._col):
+            self._row, self._col = row, col
+            rank = int(self._rank[row, col])
+            if rank == self._progress:  # the next right object
+                self._types[self._object_index[rank]] = COLLECTED
+                self._progress += 1
+                if rank == self._paid:  # first correct collection in this pass
+                    self._paid += 1
+                    self._fetched += 1
+                    reward = 1.0
+                if self._progress == self.n_objects:  # sequence complete: everything resets
+                    self._completions += 1
+                    self._paid = 0
                     self._reset_objects()
-        elif action == TURN_LEFT:
-            self._heading = (self._heading + 3) % 4
-            ego = _EGO_LEFT
-        else:
-            self._heading = (self._heading + 1) % 4
-            ego = _EGO_RIGHT
+            elif rank > self._progress and self._progress > 0:  # a wrong object: the collected ones reset
+                self._resets += 1
+                self._reset_objects()
         truncated = self._t >= self.horizon
         return self._observation(ego), reward, False, truncated, self._info()
 
@@ -385,9 +356,4 @@ def oracle_action(env: MetaFetch) -> int:
     # With nothing collected, entering a wrong object changes nothing, so only then may the path cross one.
     blocked = frozenset(cells[env._progress + 1 :]) if env._progress > 0 else frozenset()
     dist = _target_distances(env.size, cells[env._progress], blocked)
-    row, col, heading = env._row, env._col, env._heading
-    d_row, d_col = HEADING_STEPS[heading].tolist()
-    front = (row + d_row, col + d_col)
-    forward = dist[front[0], front[1], heading] if not env._walls[front] and front not in blocked else dist[row, col, heading]
-    left, right = dist[row, col, (heading + 3) % 4], dist[row, col, (heading + 1) % 4]
-    return int(np.argmin([forward, left, right]))  # FORWARD, TURN_LEFT, TURN_RIGHT; ties prefer moving
+    return grid.turn_move_action(dist, ~env._walls, env._row, env._col, env._heading, blocked)
