@@ -15,9 +15,11 @@ from sb3_memory.envs import ENV_IDS
 from sb3_memory.hyperparams import (
     HPARAMS_DIR,
     HyperparameterError,
+    default_policy_kwargs,
     feed_forward_kwargs,
     hparams_file,
     load_hparams,
+    memory_kind,
     memory_ppo_kwargs,
     read_hparams_file,
     valid_keys,
@@ -26,8 +28,14 @@ from sb3_memory.hyperparams import (
 REQUIRED = ("policy", "n_envs", "n_timesteps", "n_steps", "batch_size", "seq_len", "n_epochs", "learning_rate", "gamma")
 
 
+#: The registered envs that need an optional extra, and the module it brings.
+NEEDS_MODULE = {"sb3_memory/MultiReacher-v0": "mujoco"}
+
+
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_every_registered_env_has_a_file_that_builds_its_model(env_id: str) -> None:
+    if env_id in NEEDS_MODULE:
+        pytest.importorskip(NEEDS_MODULE[env_id])
     own = hparams_file(env_id)
     assert own is not None and own.name == f"{env_id.split('/')[1].rsplit('-v', 1)[0]}.yml"
     assert set(read_hparams_file(own)) <= set(valid_keys())
@@ -48,10 +56,53 @@ def test_every_registered_env_has_a_file_that_builds_its_model(env_id: str) -> N
 
 def test_foreign_ids_get_the_default_and_families_their_file() -> None:
     assert hparams_file("CartPole-v1") is None
-    assert load_hparams("CartPole-v1") == read_hparams_file(HPARAMS_DIR / "default.yml")
+    default = read_hparams_file(HPARAMS_DIR / "default.yml")
+    assert load_hparams("CartPole-v1") == {**default, "policy_kwargs": default_policy_kwargs(default["policy"])}
     assert hparams_file("metaworld/reach-v3") == HPARAMS_DIR / "metaworld.yml"
     assert hparams_file("highway-fast-v0") == HPARAMS_DIR / "highway.yml"
     assert load_hparams("metaworld/reach-v3")["meta_trials"] >= 1
+
+
+def test_a_file_replaces_policy_kwargs_as_a_whole(tmp_path: Path) -> None:
+    shipped = load_hparams("sb3_memory/GoalSearch-v0")["policy_kwargs"]
+    assert shipped["shared_lstm"] is True  # GoalSearch.yml's critic shares the actor's LSTM
+    path = tmp_path / "mine.yml"
+    path.write_text("policy_kwargs: {lstm_hidden_size: 32}\n")
+    assert load_hparams("sb3_memory/GoalSearch-v0", path)["policy_kwargs"] == {"lstm_hidden_size": 32}
+    path.write_text("policy_kwargs: {}\n")  # the policy's own defaults
+    assert load_hparams("sb3_memory/GoalSearch-v0", path)["policy_kwargs"] == {}
+
+
+def test_policy_kwargs_follow_the_memory_kind_of_the_policy(tmp_path: Path) -> None:
+    gtrxl = default_policy_kwargs("MlpGTrXLPolicy")
+    assert "memory_kwargs" in gtrxl and "lstm_hidden_size" not in gtrxl
+    # default.yml sets no policy_kwargs: any policy of a foreign id gets its kind's.
+    assert load_hparams("CartPole-v1", policy="MlpGTrXLPolicy")["policy_kwargs"] == gtrxl
+    assert load_hparams("CartPole-v1")["policy_kwargs"] == default_policy_kwargs("MlpGruPolicy") == {"lstm_hidden_size": 64}
+    # A shipped file's policy_kwargs go with a policy of the same kind (the LSTM's to a GRU), not to another kind.
+    goal_search = load_hparams("sb3_memory/GoalSearch-v0")["policy_kwargs"]
+    assert load_hparams("sb3_memory/GoalSearch-v0", policy="MultiInputGruPolicy")["policy_kwargs"] == goal_search
+    assert load_hparams("sb3_memory/GoalSearch-v0", policy="NeuralMapPolicy")["policy_kwargs"] == default_policy_kwargs(
+        "NeuralMapPolicy"
+    )
+    path = tmp_path / "mine.yml"
+    path.write_text("policy: MultiInputGTrXLPolicy\n")
+    assert load_hparams("sb3_memory/GoalSearch-v0", path)["policy_kwargs"] == gtrxl
+    # The user's own policy_kwargs are always used.
+    path.write_text("policy_kwargs: {memory_kwargs: {d_model: 16}}\n")
+    assert load_hparams("sb3_memory/GoalSearch-v0", path, policy="MultiInputGTrXLPolicy")["policy_kwargs"] == {
+        "memory_kwargs": {"d_model": 16}
+    }
+    with pytest.raises(HyperparameterError, match="--policy: policy 'MlpFooPolicy' unknown; MemoryPPO's policies are"):
+        load_hparams("CartPole-v1", policy="MlpFooPolicy")
+
+
+@pytest.mark.parametrize("policy", list(MemoryPPO.policy_aliases))
+def test_every_policy_has_a_memory_kind(policy: str) -> None:
+    # Found from the class's memory_class (a subclass's nearest listed base), never from the name.
+    kind = memory_kind(MemoryPPO.policy_aliases[policy])
+    assert kind is not None and kind == memory_kind(policy)
+    assert default_policy_kwargs(policy)
 
 
 def test_a_user_file_overrides_key_by_key(tmp_path: Path) -> None:

@@ -20,12 +20,30 @@ This module holds the argument parser and :func:`main`; each command lives in it
 from __future__ import annotations
 
 import argparse
+import ast
+import math
 import sys
 import textwrap
 from collections.abc import Sequence
+from typing import Any
 
-from sb3_memory.cli.bench import bench_tables, cmd_bench, cmd_regenerate, find_benchmarks, supports_full
-from sb3_memory.cli.common import EVAL_SEED_OFFSET, EnvSource, UsageError, resolve_policy, task_env_ids
+import stable_baselines3
+import torch as th
+import yaml
+
+from sb3_memory import __version__
+from sb3_memory.cli.bench import bench_tables, cmd_bench, cmd_regenerate, find_benchmarks, run_table, supports_full
+from sb3_memory.cli.common import (
+    EVAL_SEED_OFFSET,
+    FOREIGN_ENVS_HINT,
+    EnvSource,
+    UsageError,
+    check_device,
+    import_gym_packages,
+    input_kind,
+    resolve_policy,
+    task_env_ids,
+)
 from sb3_memory.cli.curve import LearningCurve, binned_means, plot_curves, write_curve_csv
 from sb3_memory.cli.evaluate import Score, cmd_evaluate, evaluate_model, load_model
 from sb3_memory.cli.train import TrainSetting, cmd_train, resolve_train_setting, save_atomically
@@ -42,17 +60,21 @@ __all__ = [
     "bench_tables",
     "binned_means",
     "build_parser",
+    "check_device",
     "cmd_bench",
     "cmd_evaluate",
     "cmd_regenerate",
     "cmd_train",
     "evaluate_model",
     "find_benchmarks",
+    "import_gym_packages",
+    "input_kind",
     "load_model",
     "main",
     "plot_curves",
     "resolve_policy",
     "resolve_train_setting",
+    "run_table",
     "save_atomically",
     "supports_full",
     "task_env_ids",
@@ -73,6 +95,11 @@ def build_parser() -> argparse.ArgumentParser:
         "Each command has its own help: sb3-memory train --help",
         formatter_class=_formatter,
     )
+    parser.add_argument(
+        "--version",
+        action="version",
+        version=f"sb3-memory {__version__} (stable-baselines3 {stable_baselines3.__version__}, torch {th.__version__})",
+    )
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     train = commands.add_parser(
@@ -83,15 +110,27 @@ def build_parser() -> argparse.ArgumentParser:
         "with a progress bar, TensorBoard logs, checkpoints and a learning curve, then print the score.\n\n"
         "example:\n"
         "  sb3-memory train --env sb3_memory/CueRecall-v0 --policy MlpGruPolicy --baseline\n"
-        "  sb3-memory train --env sb3_memory/MontyHall-v0 --meta-trials 4 --timesteps 30000 --out runs/monty\n"
+        "  sb3-memory train --env sb3_memory/MontyHall-v0 --meta-trials 4 --timesteps 3e4 --out runs/monty\n"
+        "  sb3-memory train --env sb3_memory/GoalSearch-v0 --policy NeuralMapPolicy --env-kwargs maze_sizes:[7]\n"
+        "  sb3-memory train --env CartPole-v1 --policy MlpGTrXLPolicy --hparams my_gtrxl.yml\n"
+        "  sb3-memory train --gym-packages my_package --env MyEnv-v0   (or --env my_package:MyEnv-v0)\n"
         + "\n"
         + textwrap.fill(
             f"envs: {', '.join(ENV_IDS)}, metaworld/<env> (Meta-World ML1), metaworld/ML10, highway-env ids "
-            "(highway-fast-v0) or any gymnasium id (CartPole-v1)",
+            f"(highway-fast-v0) or any gymnasium id (CartPole-v1). {FOREIGN_ENVS_HINT}.",
+            width=100,
+        )
+        + "\n\n"
+        + textwrap.fill(
+            "--hparams: a YAML mapping of the keys of the shipped files (sb3_memory/hyperparams/). Its keys replace "
+            "the shipped ones; env_kwargs is merged key by key, policy_kwargs is replaced as a whole (write every "
+            "option the policy needs). Without policy_kwargs of its own, a policy whose memory differs from that of "
+            "the env's file gets its memory kind's defaults (memory_kinds.yml).",
             width=100,
         ),
     )
-    train.add_argument("--env", required=True, metavar="ID", help="env id, e.g. sb3_memory/CueRecall-v0")
+    train.add_argument("--env", required=True, metavar="ID", help="env id, e.g. sb3_memory/CueRecall-v0 or module:EnvId")
+    _add_env_options(train)
     train.add_argument(
         "--policy", metavar="NAME", help="MemoryPPO policy (default: the hyperparameter file's, e.g. MlpGruPolicy)"
     )
@@ -101,7 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="K",
         help="RL² meta-episodes of K trials on one hidden task (MetaEpisode); 0 turns off the file's",
     )
-    train.add_argument("--timesteps", type=_positive, metavar="N", help="training budget in env steps (default: the file's)")
+    train.add_argument(
+        "--timesteps", type=_positive, metavar="N", help="training budget in env steps, e.g. 50000 or 5e4 (default: the file's)"
+    )
     train.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     train.add_argument("--n-envs", type=_positive, metavar="E", help="envs stepped side by side (default: the file's)")
     train.add_argument("--out", metavar="DIR", help="run folder (default runs/<env>__<policy>__<seed>__<time>)")
@@ -109,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--baseline", action="store_true", help="also train feed-forward PPO with the same budget and seed")
     train.add_argument("--eval-episodes", type=_positive, default=100, metavar="N", help="episodes of the final score (100)")
     train.add_argument("--checkpoint-freq", type=_positive, metavar="STEPS", help="env steps between checkpoints (budget / 4)")
-    train.add_argument("--device", default="cpu", help="torch device: cpu (default), cuda or auto")
+    _add_device(train)
     train.add_argument("--threads", type=_positive, default=1, help="torch threads (default 1)")
     train.add_argument("--progress-bar", action=argparse.BooleanOptionalAction, default=True, help="show a progress bar")
     train.add_argument("--overwrite", action="store_true", help="write into an --out folder that already holds files")
@@ -128,11 +169,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     evaluate.add_argument("model", metavar="MODEL", help="a model.zip (or checkpoint) written by sb3-memory train")
     evaluate.add_argument("--env", metavar="ID", help="env id (default: the run's config.yml)")
+    _add_env_options(evaluate, default="the run's")
     evaluate.add_argument("--episodes", type=_positive, default=100, metavar="N", help="episodes or meta-episodes (100)")
     evaluate.add_argument("--test-split", action="store_true", help="play the env's held-out tasks")
     evaluate.add_argument("--meta-trials", type=_non_negative, metavar="K", help="trials per meta-episode (default: the run's)")
     evaluate.add_argument("--seed", type=int, help="seed of the episodes and task draws (default: those of train's score)")
-    evaluate.add_argument("--device", default="cpu", help="torch device (default cpu)")
+    _add_device(evaluate)
     evaluate.set_defaults(handler=cmd_evaluate)
 
     bench = commands.add_parser(
@@ -149,7 +191,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("table", nargs="?", metavar="TABLE", help="a table name (see --list)")
     budget = bench.add_mutually_exclusive_group()
     budget.add_argument("--quick", action="store_true", help="the budget that finishes in minutes on 2 CPU cores")
-    budget.add_argument("--full", action="store_true", help="the thesis's scale, where a script has one")
+    budget.add_argument(
+        "--full", action="store_true", help="the thesis's scale; refused up front unless every script of the table has one"
+    )
     bench.add_argument("--list", action="store_true", help="list the tables and exit")
     bench.set_defaults(handler=cmd_bench)
 
@@ -167,18 +211,78 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _positive(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text}")
+def _add_env_options(parser: argparse.ArgumentParser, default: str = "the hyperparameter file's") -> None:
+    parser.add_argument(
+        "--env-kwargs",
+        type=_env_kwarg,
+        nargs="+",
+        default=[],
+        metavar="KEY:VALUE",
+        help=f"env options, as in the RL Zoo: delay:16 maze_sizes:[7,9] position_signals:True; values are Python "
+        f"literals or YAML (default: {default} env_kwargs, which these update)",
+    )
+    parser.add_argument(
+        "--gym-packages",
+        nargs="+",
+        default=[],
+        metavar="MODULE",
+        help="modules to import before the env is made, for envs that a package registers on import (as in the RL Zoo)",
+    )
+
+
+def _add_device(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--device", default="auto", help="torch device: auto (default, CUDA if there is one, as in SB3), cpu, cuda"
+    )
+
+
+def _env_kwarg(text: str) -> tuple[str, Any]:
+    """``key:value`` -> ``(key, value)``; the value a Python literal (``True``, ``(7, 9)``) or else YAML (``[7, 9]``, ``on``)."""
+    key, colon, value = text.partition(":")
+    if not colon or not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"expected KEY:VALUE with an option name as KEY (e.g. delay:16), got {text!r}")
+    try:
+        parsed = ast.literal_eval(value)
+    except (ValueError, SyntaxError):
+        try:
+            parsed = yaml.safe_load(value)
+        except yaml.YAMLError as error:
+            raise argparse.ArgumentTypeError(f"{text!r}: the value is neither a Python literal nor YAML ({error})") from error
+    return key, _as_yaml_value(parsed)
+
+
+def _as_yaml_value(value: Any) -> Any:
+    # Tuples become lists, so that config.yml (YAML, safe_dump) can record the env options.
+    if isinstance(value, (list, tuple)):
+        return [_as_yaml_value(item) for item in value]
+    if isinstance(value, dict):
+        return {key: _as_yaml_value(item) for key, item in value.items()}
     return value
+
+
+def _whole_number(text: str, minimum: int) -> int:
+    """An integer >= ``minimum``, also written as an integral float (``1e3``, ``1000.0``); ``1.5`` is refused."""
+    try:
+        value = int(text)
+    except ValueError:
+        try:
+            number = float(text)
+        except ValueError:
+            number = math.nan
+        if not number.is_integer():
+            raise argparse.ArgumentTypeError(f"must be a whole number >= {minimum} (e.g. 1000 or 1e3), got {text}") from None
+        value = int(number)
+    if value < minimum:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= {minimum}, got {text}")
+    return value
+
+
+def _positive(text: str) -> int:
+    return _whole_number(text, 1)
 
 
 def _non_negative(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}")
-    return value
+    return _whole_number(text, 0)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

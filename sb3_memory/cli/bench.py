@@ -1,7 +1,8 @@
 """``sb3-memory bench`` and ``sb3-memory regenerate``: run the scripts of ``benchmarks/`` in a clone.
 
 A script that produces a results table declares it with a module-level ``TABLE = "name"``, which
-:func:`bench_tables` reads without importing the script.
+:func:`bench_tables` reads without importing the script. Whether a script has a thesis-scale
+``--full`` budget, :func:`supports_full` reads from the script's own ``--help``.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import ast
 import re
 import subprocess
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 from sb3_memory.cli.common import UsageError
@@ -60,8 +62,17 @@ def bench_tables(folder: Path) -> dict[str, tuple[list[str], str]]:
 
 
 def supports_full(script: Path) -> bool:
-    """Whether a benchmark script has a ``--full`` budget (it declares the option)."""
-    return re.search(r"""["']--full["']""", script.read_text(encoding="utf-8")) is not None
+    """Whether a benchmark script has a ``--full`` budget: its argument parser lists the option in ``--help``.
+
+    :param script: a ``benchmarks/<script>.py``, run with ``--help`` in its folder (its imports take seconds).
+    :raises UsageError: the script's ``--help`` fails.
+    """
+    command = [sys.executable, script.name, "--help"]
+    result = subprocess.run(command, cwd=script.parent, capture_output=True, text=True, check=False)
+    if result.returncode != 0:
+        raise UsageError(f"{script.name} --help failed (exit status {result.returncode}): {result.stderr.strip()[-500:]}")
+    # An option line of argparse's help: "  --full  ..." (or "  -f, --full ...").
+    return re.search(r"^\s+(?:-\w+, )?--full\b", result.stdout, re.MULTILINE) is not None
 
 
 def _run_script(folder: Path, script: str, options: list[str]) -> int:
@@ -81,22 +92,37 @@ def cmd_bench(args: argparse.Namespace, extra: list[str]) -> int:
         return 0
     if args.table is None:
         raise UsageError("name a table to run: sb3-memory bench TABLE [--quick]; sb3-memory bench --list shows them")
-    if args.table not in tables:
-        raise UsageError(f"unknown table {args.table!r}; the tables are {', '.join(tables)} (sb3-memory bench --list)")
-    scripts, _ = tables[args.table]
-    if args.full:
+    return run_table(folder, args.table, quick=args.quick, full=args.full, options=extra)
+
+
+def run_table(folder: Path, table: str, *, quick: bool = False, full: bool = False, options: Sequence[str] = ()) -> int:
+    """Run the scripts of one table in order; the exit status of the first that fails, else 0.
+
+    :param folder: the benchmarks folder (:func:`find_benchmarks`).
+    :param table: a table of :func:`bench_tables`.
+    :param quick: pass ``--quick`` to every script.
+    :param full: pass ``--full`` to every script; checked first, so that no script starts unless all have it.
+    :param options: further options for every script.
+    :raises UsageError: an unknown table, or ``full`` where a script has no ``--full`` budget.
+    """
+    tables = bench_tables(folder)
+    if table not in tables:
+        raise UsageError(f"unknown table {table!r}; the tables are {', '.join(tables)} (sb3-memory bench --list)")
+    scripts, _ = tables[table]
+    if full:
         lacking = [script for script in scripts if not supports_full(folder / script)]
         if lacking:
+            have = "has" if len(lacking) == 1 else "have"
             raise UsageError(
-                f"{', '.join(lacking)} has no --full budget: its default budget is the largest it runs "
-                f"(sb3-memory bench {args.table}), and --quick takes a few minutes"
+                f"--full: {', '.join(lacking)} {have} no --full budget (no --full in --help), so {table} has no "
+                f"thesis-scale run: sb3-memory bench {table} runs its default budget, --quick a few minutes"
             )
-    options = (["--quick"] if args.quick else []) + (["--full"] if args.full else []) + extra
+    arguments = (["--quick"] if quick else []) + (["--full"] if full else []) + list(options)
     for script in scripts:
-        code = _run_script(folder, script, options)
+        code = _run_script(folder, script, arguments)
         if code != 0:
             return code
-    print(f"Raw results are in {folder / 'results' / 'raw'}; rebuild the table with: sb3-memory regenerate --tables {args.table}")
+    print(f"Raw results are in {folder / 'results' / 'raw'}; rebuild the table with: sb3-memory regenerate --tables {table}")
     return 0
 
 

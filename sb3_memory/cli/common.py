@@ -1,8 +1,10 @@
 """What the commands share: the env an id names, the policy a name means, and :class:`UsageError`.
 
 An id or a name that cannot work raises a :class:`UsageError` whose message says what to change: an
-unknown env id (with the ids it resembles), a missing optional extra (with the ``pip install`` line),
-an env without the hidden tasks that ``--meta-trials`` or ``--test-split`` need, an unknown policy.
+unknown env id (with the ids it resembles, ``--gym-packages`` and the ``module:EnvId`` form), a
+missing optional extra (with the ``pip install`` line), env options the env does not take, an env
+without the hidden tasks that ``--meta-trials`` or ``--test-split`` need, an unknown policy, a
+``--device`` that is not there.
 """
 
 from __future__ import annotations
@@ -10,20 +12,27 @@ from __future__ import annotations
 import contextlib
 import difflib
 import importlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import gymnasium as gym
+import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.torch_layers import CombinedExtractor, FlattenExtractor, NatureCNN
 
 from sb3_memory.envs import ENV_IDS
 from sb3_memory.envs.base import TaskEnv
-from sb3_memory.hyperparams import HIGHWAY_PREFIXES
+from sb3_memory.hyperparams import HIGHWAY_PREFIXES, policy_class
 from sb3_memory.ppo import MemoryPPO
 from sb3_memory.tasks import HighwayTasks, MetaWorldTasks, TaskDistribution, TaskEnvTasks
 from sb3_memory.wrappers.meta_episode import MetaEpisode
 
 EVAL_SEED_OFFSET = 10_000  # evaluation episodes use seeds that training never drew
+#: How an env that another package registers is found, for ``--help`` and the unknown-id error.
+FOREIGN_ENVS_HINT = (
+    "An env that another package registers when imported needs that import: pass --gym-packages PACKAGE "
+    "(as in the RL Zoo), or write the id as PACKAGE:EnvId (gymnasium imports PACKAGE first)"
+)
 
 
 class UsageError(ValueError):
@@ -45,7 +54,10 @@ class EnvSource:
         self._tasks: dict[str, TaskDistribution[Any] | None] = {}
 
     def make(self, split: str = "train") -> gym.Env:
-        """A fresh env of ``split`` (``"test"``: the held-out tasks, where the env has them)."""
+        """A fresh env of ``split`` (``"test"``: the held-out tasks, where the env has them).
+
+        :raises UsageError: the env does not take its ``env_kwargs``, or gymnasium cannot build it.
+        """
         with self._extra_needed():
             if self.kind == "metaworld":
                 tasks = self.tasks(split)
@@ -54,7 +66,18 @@ class EnvSource:
             kwargs = dict(self.env_kwargs)
             if self.kind == "sb3_memory" and split != "train":
                 kwargs["split"] = split
-            return gym.make(self.env_id, **kwargs)
+            try:
+                return gym.make(self.env_id, **kwargs)
+            except TypeError as error:  # an option the constructor does not have
+                raise UsageError(
+                    f"{self.env_id} does not take the env options {self.env_kwargs} ({error}): "
+                    "change --env-kwargs or the env_kwargs of the hyperparameter files"
+                ) from error
+            except (gym.error.Error, ImportError) as error:
+                if isinstance(error, ImportError) and (self.extra is not None or ":" not in self.env_id):
+                    raise  # a missing optional extra: _extra_needed names its install line
+                # The module of "module:EnvId" that is not there, or an id that the module did not register.
+                raise UsageError(f"gymnasium cannot make {self.env_id}: {str(error).rstrip('.')}. {FOREIGN_ENVS_HINT}") from error
 
     def tasks(self, split: str = "train") -> TaskDistribution[Any] | None:
         """The tasks of ``split`` that :class:`MetaEpisode` holds fixed across trials; None if the env has none."""
@@ -155,15 +178,72 @@ def _classify(env_id: str) -> tuple[str, str | None]:
     raise UsageError(
         f"unknown env id {env_id!r}.{hint} The sb3_memory envs are: {', '.join(ENV_IDS)}. Any other registered "
         "gymnasium id works too (CartPole-v1), Meta-World as metaworld/<env> (metaworld/reach-v3, metaworld/ML10) "
-        "and highway-env ids (highway-fast-v0)"
+        f"and highway-env ids (highway-fast-v0). {FOREIGN_ENVS_HINT}"
     )
 
 
+def import_gym_packages(names: Sequence[str]) -> None:
+    """Import the modules of ``--gym-packages``, which register their envs with gymnasium when imported.
+
+    :param names: module names (``"my_package"``, ``"my_package.envs"``).
+    :raises UsageError: a module cannot be imported.
+    """
+    for name in names:
+        try:
+            importlib.import_module(name)
+        except ImportError as error:
+            raise UsageError(
+                f"--gym-packages {name}: cannot import it ({error}); install the package that registers the env "
+                "(pip install ...) or correct the module name"
+            ) from error
+
+
+def check_device(device: str) -> str:
+    """The ``--device`` as given, once checked: ``auto`` (CUDA where there is one, as in SB3), ``cpu``, ``cuda``, ``cuda:N``.
+
+    :raises UsageError: another name, or CUDA asked for where torch sees none.
+    """
+    name = device.strip().lower()
+    kind, _, index = name.partition(":")
+    if name not in ("auto", "cpu", "cuda") and not (kind == "cuda" and index.isdigit()):
+        raise UsageError(f"--device {device!r} unknown: use auto (the default: CUDA if there is one), cpu, cuda or cuda:N")
+    if kind == "cuda":
+        if not th.cuda.is_available():
+            built = f"torch {th.__version__} " + ("was built without CUDA" if th.version.cuda is None else "finds no CUDA device")
+            raise UsageError(f"--device {device}: no CUDA device is available here ({built}); use --device cpu or auto")
+        if index and int(index) >= th.cuda.device_count():
+            raise UsageError(f"--device {device}: there are only {th.cuda.device_count()} CUDA devices (cuda:0 ...)")
+    return name
+
+
+def input_kind(policy: str | type) -> str:
+    """What a policy's features extractor reads: ``"image"`` (NatureCNN), ``"dict"`` (CombinedExtractor) or ``"vector"``.
+
+    :param policy: a name of ``MemoryPPO.policy_aliases`` or a policy class.
+    """
+    extractor = getattr(policy_class(policy), "default_features_extractor_class", FlattenExtractor)
+    if issubclass(extractor, NatureCNN):
+        return "image"
+    return "dict" if issubclass(extractor, CombinedExtractor) else "vector"
+
+
+def _alias_for(policy: str | type, kind: str) -> str | None:
+    """The alias with the memory of ``policy`` whose features extractor reads ``kind``; None if there is none."""
+    memory = getattr(policy_class(policy), "memory_class", None)
+    for name, cls in MemoryPPO.policy_aliases.items():
+        if getattr(cls, "memory_class", None) is memory and input_kind(cls) == kind:
+            return name
+    return None
+
+
 def resolve_policy(name: str, observation_space: spaces.Space) -> str:
-    """The MemoryPPO policy for ``name`` on this observation space: ``Mlp*`` and ``MultiInput*`` follow the space.
+    """The MemoryPPO policy for ``name`` on this observation space: the Mlp/MultiInput variants follow the space.
 
     A meta-episode turns a Box observation into a Dict, so ``MlpGruPolicy`` becomes
-    ``MultiInputGruPolicy`` there (and back), with the same memory.
+    ``MultiInputGruPolicy`` there (and back), with the same memory; so does ``CnnGruPolicy`` on a
+    Dict (its extractor reads the image entries with a NatureCNN). The variant is the alias with the
+    same ``memory_class`` whose features extractor reads the space. Whether a ``Cnn*`` policy can
+    read a Box (images of at least 36 x 36 pixels) the policy itself checks.
 
     :param name: a name of ``MemoryPPO.policy_aliases``.
     :param observation_space: the observation space of the (wrapped) env.
@@ -172,9 +252,7 @@ def resolve_policy(name: str, observation_space: spaces.Space) -> str:
     aliases = MemoryPPO.policy_aliases
     if name not in aliases:
         raise UsageError(f"unknown policy {name!r}; MemoryPPO's policies are {', '.join(sorted(aliases))}")
-    is_dict = isinstance(observation_space, spaces.Dict)
-    if is_dict and name.startswith("Mlp") and f"MultiInput{name[3:]}" in aliases:
-        return f"MultiInput{name[3:]}"
-    if not is_dict and name.startswith("MultiInput") and f"Mlp{name[10:]}" in aliases:
-        return f"Mlp{name[10:]}"
-    return name
+    kind, wanted = input_kind(name), "dict" if isinstance(observation_space, spaces.Dict) else "vector"
+    if kind == wanted or (kind == "image" and wanted == "vector"):
+        return name
+    return _alias_for(name, wanted) or name

@@ -1,7 +1,9 @@
 """The learning curve of ``sb3-memory train``: the callback that records it, its CSV and its PNG.
 
 :class:`LearningCurve` also logs ``memory/success_rate`` and the per-trial scalars of meta-episodes
-to TensorBoard.
+to TensorBoard. An episode's success is the ``info["is_success"]`` of its last step, which SB3 reads
+too (``rollout/success_rate``): the envs of the suite report there whether the episode succeeded at
+any step.
 """
 
 from __future__ import annotations
@@ -20,7 +22,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 class LearningCurve(BaseCallback):
     """Record every finished episode (return, length, success; per trial under MetaEpisode) and log their means.
 
-    TensorBoard gets ``memory/success_rate`` (episodes whose env reported ``info["success"]``) and,
+    TensorBoard gets ``memory/success_rate`` (episodes whose env reported ``info["is_success"]``; for
+    meta-episodes the last trial's) and,
     for meta-episodes, ``memory/trial_<k>_return`` and ``memory/trial_<k>_success``, as means over the
     last ``window`` episodes at the end of every rollout.
 
@@ -35,25 +38,19 @@ class LearningCurve(BaseCallback):
         self.n_trials = n_trials
         self.window = window
         self.rows: list[dict[str, Any]] = []
-        self._success: list[bool | None] = []
-
-    def _init_callback(self) -> None:
-        self._success = [None] * self.training_env.num_envs
 
     def _on_step(self) -> bool:
-        for index, (done, info) in enumerate(zip(self.locals["dones"], self.locals["infos"], strict=True)):
-            # A plain episode succeeds if the env reported success at any of its steps (the thesis's "solved").
-            if info.get("success") is not None:
-                self._success[index] = bool(self._success[index]) or bool(info["success"])
+        for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
             if not done:
                 continue
             episode = info.get("episode", {})
+            success = info.get("is_success")
             row: dict[str, Any] = {
                 "algorithm": self.algorithm,
                 "timesteps": self.num_timesteps,
                 "return": float(episode.get("r", math.nan)),
                 "length": int(episode.get("l", 0)),
-                "success": self._success[index],
+                "success": None if success is None else bool(success),
             }
             summary = info.get("meta_episode")
             if self.n_trials is not None and summary is not None:
@@ -63,7 +60,6 @@ class LearningCurve(BaseCallback):
                     row[f"trial_{trial + 1}_return"] = trial_return
                     row[f"trial_{trial + 1}_success"] = success
             self.rows.append(row)
-            self._success[index] = None
         return True
 
     def _on_rollout_end(self) -> None:
@@ -147,7 +143,8 @@ def plot_curves(rows: Sequence[dict[str, Any]], path: Path, title: str) -> bool:
             axes[0][-1].set_ylabel("success rate of the last trial")
     for axis in axes[0]:
         axis.grid(alpha=0.3)
-        axis.legend()
+        if axis.get_lines():  # a run too short to finish an episode has none
+            axis.legend()
     figure.suptitle(title)
     figure.tight_layout()
     figure.savefig(path, dpi=100)

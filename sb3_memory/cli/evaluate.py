@@ -1,6 +1,8 @@
 """``sb3-memory evaluate``: score a model with deterministic actions, per trial for meta-episodes.
 
-:func:`evaluate_model` is also the final score of ``sb3-memory train``.
+:func:`evaluate_model` is also the final score of ``sb3-memory train``. Plain episodes are played by
+SB3's ``evaluate_policy``; an episode's success is the ``info["is_success"]`` of its last step (the
+envs of the suite report there whether the episode succeeded at any step), as SB3 reads it.
 """
 
 from __future__ import annotations
@@ -16,9 +18,11 @@ import yaml
 from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecTransposeImage
 
-from sb3_memory.cli.common import EVAL_SEED_OFFSET, EnvSource, UsageError
+from sb3_memory.cli.common import EVAL_SEED_OFFSET, EnvSource, UsageError, check_device, import_gym_packages
 from sb3_memory.evaluation import evaluate_meta
 from sb3_memory.hyperparams import load_hparams
 from sb3_memory.ppo import MemoryPPO
@@ -120,40 +124,43 @@ def evaluate_model(
             raise UsageError(f"{error}; pass the --meta-trials the model was trained with") from error
         return Score(result.returns.sum(axis=1), result.successes[:, -1], result.returns, result.successes)
     n_envs = min(n_envs, n_episodes)
-    env = DummyVecEnv([env_fn] * n_envs)
+    env = _transposed_images(DummyVecEnv([env_fn] * n_envs))
     if env.observation_space != model.observation_space:
         env.close()
         raise UsageError(
             f"the model was trained on observations {model.observation_space}, {source.env_id} gives "
             f"{env.observation_space}: pass the env, its options and the --meta-trials the model was trained with"
         )
-    env.seed(seed)
-    observations = env.reset()
-    # As SB3's evaluate_policy: a fixed number of episodes per env, so short episodes do not crowd out long ones.
-    targets = [(n_episodes + index) // n_envs for index in range(n_envs)]
-    counts = [0] * n_envs
-    running_return = np.zeros(n_envs)
-    running_success: list[bool | None] = [None] * n_envs
-    returns: list[float] = []
+    env.seed(seed)  # the seeds of the reset that evaluate_policy starts with
     successes: list[float] = []
-    state: Any = None
-    starts = np.ones(n_envs, dtype=bool)
-    while any(count < target for count, target in zip(counts, targets, strict=True)):
-        actions, state = model.predict(observations, state=state, episode_start=starts, deterministic=True)  # type: ignore[arg-type]
-        observations, rewards, starts, infos = env.step(actions)
-        running_return += rewards
-        for index, info in enumerate(infos):
-            if info.get("success") is not None:
-                running_success[index] = bool(running_success[index]) or bool(info["success"])
-            if starts[index]:
-                success = running_success[index]
-                if counts[index] < targets[index]:
-                    returns.append(float(running_return[index]))
-                    successes.append(math.nan if success is None else float(success))
-                    counts[index] += 1
-                running_return[index], running_success[index] = 0.0, None
+
+    def record_success(local: dict[str, Any], _: dict[str, Any]) -> None:
+        # evaluate_policy calls back for every step of the episodes it counts; "done" ends one.
+        if local["done"]:
+            success = local["info"].get("is_success")
+            successes.append(math.nan if success is None else float(success))
+
+    # The envs carry no Monitor, so evaluate_policy sums the env's own rewards: nothing to warn about.
+    returns, _ = evaluate_policy(
+        model,
+        env,
+        n_eval_episodes=n_episodes,
+        deterministic=True,
+        return_episode_rewards=True,
+        callback=record_success,
+        warn=False,
+    )
     env.close()
-    return Score(np.asarray(returns), np.asarray(successes))
+    return Score(np.asarray(returns, dtype=float), np.asarray(successes, dtype=float))
+
+
+def _transposed_images(env: VecEnv) -> VecEnv:
+    """``env`` with its images channels-first, as SB3 wraps a training env (so the spaces compare equal)."""
+    space = env.observation_space
+    subspaces = space.spaces.values() if isinstance(space, spaces.Dict) else [space]
+    if any(is_image_space(sub) and not is_image_space_channels_first(sub) for sub in subspaces if isinstance(sub, spaces.Box)):
+        return VecTransposeImage(env)
+    return env
 
 
 def _run_config(model_path: Path) -> dict[str, Any]:
@@ -166,35 +173,39 @@ def _run_config(model_path: Path) -> dict[str, Any]:
     return {}
 
 
-def load_model(path: Path, device: str = "cpu") -> BaseAlgorithm:
-    """A MemoryPPO model, or the feed-forward PPO baseline that ``train --baseline`` saves."""
+def load_model(path: Path, device: str = "auto") -> BaseAlgorithm:
+    """A MemoryPPO model, or the feed-forward PPO baseline that ``train --baseline`` saves.
+
+    :raises UsageError: the file is not there, or is no model (a damaged or truncated zip: MemoryPPO's message).
+    """
     if not path.is_file():
-        raise UsageError(f"no model at {path}: pass the model.zip that sb3-memory train wrote")
+        raise UsageError(f"{path}: model file not found; pass the model.zip (or a checkpoint) that sb3-memory train wrote")
     try:
         return MemoryPPO.load(path, device=device)
     except ValueError as memory_error:
         try:
             return PPO.load(path, device=device)
-        except Exception as error:
-            raise UsageError(f"{path} is neither a MemoryPPO nor a PPO model ({memory_error}; {error})") from error
+        except Exception:  # not a PPO model either: MemoryPPO's message says what is wrong with the file
+            raise UsageError(f"cannot load {path}: {memory_error}") from memory_error
 
 
 def cmd_evaluate(args: argparse.Namespace, extra: list[str]) -> int:
     """``sb3-memory evaluate``: see :func:`sb3_memory.cli.build_parser`."""
     model_path = Path(args.model)
+    model = load_model(model_path, check_device(args.device))
     config = _run_config(model_path)
     env_id = args.env or config.get("env")
     if env_id is None:
         raise UsageError(f"no config.yml beside {model_path} says which env it was trained on: pass --env ID")
+    import_gym_packages([*config.get("gym_packages", []), *args.gym_packages])
     # The run's own settings (env options, meta-episodes) unless the model is played on another env.
     hparams = config["hparams"] if env_id == config.get("env") and config.get("hparams") else load_hparams(env_id)
     meta_trials = (args.meta_trials or None) if args.meta_trials is not None else hparams.get("meta_trials") or None
-    model = load_model(model_path, args.device)
     n_exploit = hparams.get("n_exploit")
     if meta_trials and n_exploit is None and isinstance(model.observation_space, spaces.Dict):
         # An ERL² model without its config: the exploit flag is in its observation, the thesis uses one exploit trial.
         n_exploit = 1 if EXPLOIT_KEY in model.observation_space.spaces else None
-    source = EnvSource(env_id, hparams.get("env_kwargs") or {})
+    source = EnvSource(env_id, {**(hparams.get("env_kwargs") or {}), **dict(args.env_kwargs)})
     split = "test" if args.test_split else "train"
     # By default the seeds of train's final score: fresh episodes, and the same score for the same model.
     seed = args.seed if args.seed is not None else int(config.get("seed", 0)) + EVAL_SEED_OFFSET

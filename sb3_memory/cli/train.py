@@ -29,7 +29,15 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_memory.cli.common import EVAL_SEED_OFFSET, EnvSource, UsageError, resolve_policy
+from sb3_memory.cli.common import (
+    EVAL_SEED_OFFSET,
+    EnvSource,
+    UsageError,
+    check_device,
+    import_gym_packages,
+    input_kind,
+    resolve_policy,
+)
 from sb3_memory.cli.curve import LearningCurve, plot_curves, write_curve_csv
 from sb3_memory.cli.evaluate import evaluate_model
 from sb3_memory.hyperparams import feed_forward_kwargs, load_hparams, memory_ppo_kwargs
@@ -51,14 +59,14 @@ def save_atomically(model: BaseAlgorithm, path: Path) -> None:
 
 
 def _default_run_dir(env_id: str, policy: str, seed: int) -> Path:
-    name = env_id.removeprefix("sb3_memory/").replace("/", "-")
+    name = env_id.removeprefix("sb3_memory/").replace("/", "-").replace(":", "-")
     return Path("runs") / f"{name}__{policy}__{seed}__{time.strftime('%Y%m%d-%H%M%S')}"
 
 
 def _baseline_policy(observation_space: spaces.Space, memory_policy: str) -> str:
     if isinstance(observation_space, spaces.Dict):
         return "MultiInputPolicy"
-    return "CnnPolicy" if memory_policy.startswith("Cnn") else "MlpPolicy"
+    return "CnnPolicy" if input_kind(memory_policy) == "image" else "MlpPolicy"
 
 
 @dataclass
@@ -112,12 +120,16 @@ def resolve_train_setting(args: argparse.Namespace) -> TrainSetting:
     :param args: the parsed ``train`` arguments.
     :raises UsageError: naming what to change; :class:`HyperparameterError` for a bad file.
     """
-    hparams = load_hparams(args.env, args.hparams)
-    for key, value in (("policy", args.policy), ("n_timesteps", args.timesteps), ("n_envs", args.n_envs)):
+    check_device(args.device)
+    import_gym_packages(args.gym_packages)
+    hparams = load_hparams(args.env, args.hparams, policy=args.policy)
+    for key, value in (("n_timesteps", args.timesteps), ("n_envs", args.n_envs)):
         if value is not None:
             hparams[key] = value
     if args.meta_trials is not None:
         hparams["meta_trials"] = args.meta_trials or None
+    if args.env_kwargs:
+        hparams["env_kwargs"] = {**(hparams.get("env_kwargs") or {}), **dict(args.env_kwargs)}
     meta_trials = hparams.get("meta_trials") or None
     n_exploit = hparams.get("n_exploit") if meta_trials else None
     source = EnvSource(args.env, hparams.get("env_kwargs") or {})
@@ -148,13 +160,20 @@ def cmd_train(args: argparse.Namespace, extra: list[str]) -> int:
     try:
         model = MemoryPPO(policy, env, seed=args.seed, device=args.device, **kwargs)
     except (ValueError, TypeError) as error:
-        raise UsageError(f"MemoryPPO rejected the hyperparameters of {args.env}: {error}") from error
+        raise UsageError(f"MemoryPPO rejected the hyperparameters of {args.env} ({policy}): {error}") from error
 
     # Only now, with everything checked, is the run folder touched.
     for stale in ("checkpoints", "tensorboard"):  # so that an overwritten run does not mix with the old one
         shutil.rmtree(run_dir / stale, ignore_errors=True)
     run_dir.mkdir(parents=True, exist_ok=True)
-    config = {"env": args.env, "seed": args.seed, "device": args.device, "baseline": args.baseline, "hparams": hparams}
+    config = {
+        "env": args.env,
+        "gym_packages": list(args.gym_packages),
+        "seed": args.seed,
+        "device": args.device,
+        "baseline": args.baseline,
+        "hparams": hparams,
+    }
     (run_dir / "config.yml").write_text(yaml.safe_dump(config, sort_keys=False), encoding="utf-8")
     print(f"Run folder: {run_dir}")
     every = args.checkpoint_freq or max(timesteps // 4, 1)

@@ -12,8 +12,13 @@ evaluated). Its keys are the arguments of ``MemoryPPO`` (``n_steps``, ``batch_si
 * ``meta_trials`` — play RL² meta-episodes of that many trials (:class:`~sb3_memory.MetaEpisode`),
   ``null`` or 0 for plain episodes; ``n_exploit`` — ERL²: the number of final exploit trials.
 
-:func:`load_hparams` merges, key by key, ``default.yml``, the env's file and a file of the user's
-(mappings such as ``policy_kwargs`` are merged one level deep, so a file may change one option).
+:func:`load_hparams` merges, key by key, ``default.yml``, the env's file and a file of the user's.
+``env_kwargs`` is merged one level deep, so a file may change one option of the env. A file's
+``policy_kwargs`` replaces the earlier one as a whole: the options of one memory (``lstm_hidden_size``)
+are no options of another (GTrXL's ``memory_kwargs``), and a merge could never remove one. The
+shipped files' ``policy_kwargs`` are written for their own ``policy``; when the policy trained has
+another memory kind, or no file sets ``policy_kwargs``, the kind's defaults of ``memory_kinds.yml``
+are used (:func:`default_policy_kwargs`). A user's file's ``policy_kwargs`` are always used.
 
 >>> hparams = load_hparams("sb3_memory/CueRecall-v0")
 >>> hparams["policy"], hparams["env_kwargs"]
@@ -22,6 +27,7 @@ evaluated). Its keys are the arguments of ``MemoryPPO`` (``n_steps``, ``batch_si
 
 from __future__ import annotations
 
+import copy
 import inspect
 import numbers
 from pathlib import Path
@@ -36,6 +42,8 @@ from sb3_memory.ppo import MemoryPPO
 
 HPARAMS_DIR = Path(__file__).resolve().parent
 DEFAULT_FILE = HPARAMS_DIR / "default.yml"
+#: ``policy_kwargs`` per memory kind (not a hyperparameter file: a mapping of kinds).
+MEMORY_KINDS_FILE = HPARAMS_DIR / "memory_kinds.yml"
 
 #: Keys that are not ``MemoryPPO`` arguments: how the env is built and how long training runs.
 RUN_KEYS = ("policy", "n_envs", "n_timesteps", "env_kwargs", "meta_trials", "n_exploit")
@@ -131,10 +139,10 @@ def check_hparams(hparams: dict[str, Any], source: str = "hyperparameters") -> d
                 raise HyperparameterError(f"{source}: {key} must be a mapping (e.g. '{key}: {{name: value}}'), got {value!r}")
             value = dict(value)
         elif key == "policy":
-            if value not in MemoryPPO.policy_aliases:
-                raise HyperparameterError(
-                    f"{source}: policy {value!r} unknown; MemoryPPO's policies are {', '.join(sorted(MemoryPPO.policy_aliases))}"
-                )
+            try:
+                policy_class(value)
+            except HyperparameterError as error:
+                raise HyperparameterError(f"{source}: {error}") from None
         elif key in _FLOAT_KEYS and value is not None:
             value = _as_float(key, value, source)
         elif key in _POSITIVE_INT_KEYS and value is not None:
@@ -166,35 +174,102 @@ def _as_float(key: str, value: Any, source: str) -> float:
 
 
 def merge_hparams(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
-    """``base`` updated key by key from ``override``; ``env_kwargs`` and ``policy_kwargs`` are merged one level deep.
+    """``base`` updated key by key from ``override``; ``env_kwargs`` is merged one level deep, ``policy_kwargs`` replaced.
 
     :param base: the defaults.
     :param override: the keys to change.
     """
     merged = dict(base)
     for key, value in override.items():
-        if key in _MAPPING_KEYS and isinstance(merged.get(key), dict) and isinstance(value, dict):
+        if key == "env_kwargs" and isinstance(merged.get(key), dict) and isinstance(value, dict):
             merged[key] = {**merged[key], **value}
         else:
             merged[key] = value
     return merged
 
 
-def load_hparams(env_id: str, path: str | Path | None = None) -> dict[str, Any]:
-    """The hyperparameters for ``env_id``: ``default.yml``, then the env's own file, then ``path``.
+def load_hparams(env_id: str, path: str | Path | None = None, policy: str | None = None) -> dict[str, Any]:
+    """The hyperparameters for ``env_id``: ``default.yml``, then the env's own file, then ``path``, then ``policy``.
+
+    ``policy_kwargs`` are the last file's that sets them, where that is the user's file or a shipped
+    file whose policy has the memory kind of the policy trained; otherwise the kind's defaults
+    (:func:`default_policy_kwargs`).
 
     :param env_id: a gymnasium id; ids without a shipped file get ``default.yml`` alone.
     :param path: a YAML file of the user's whose keys override the shipped ones.
-    :return: a dict with every key of ``default.yml`` (``policy``, ``n_envs``, ``n_timesteps``, ...).
-    :raises HyperparameterError: a file is not a mapping or has a bad key or value.
+    :param policy: the policy to train, overriding the files' (``--policy``).
+    :return: a dict with every key of ``default.yml`` (``policy``, ``n_envs``, ``n_timesteps``, ...) and ``policy_kwargs``.
+    :raises HyperparameterError: a file is not a mapping or has a bad key or value, or the policy is unknown.
     """
-    hparams = read_hparams_file(DEFAULT_FILE)
     own = hparams_file(env_id)
-    if own is not None:
-        hparams = merge_hparams(hparams, read_hparams_file(own))
+    layers = [read_hparams_file(DEFAULT_FILE)] + ([read_hparams_file(own)] if own is not None else [])
+    hparams: dict[str, Any] = {}
+    written_for: str | None = None  # the policy that the policy_kwargs in force were tuned for
+    for layer in layers:
+        hparams = merge_hparams(hparams, layer)
+        if "policy_kwargs" in layer:
+            written_for = hparams["policy"]
     if path is not None:
-        hparams = merge_hparams(hparams, read_hparams_file(path))
+        mine = read_hparams_file(path)
+        hparams = merge_hparams(hparams, mine)
+        if "policy_kwargs" in mine:
+            written_for = None  # the user's own: always used
+    if policy is not None:
+        hparams.update(check_hparams({"policy": policy}, source="--policy"))
+    if "policy_kwargs" not in hparams or (written_for is not None and memory_kind(written_for) != memory_kind(hparams["policy"])):
+        hparams["policy_kwargs"] = default_policy_kwargs(hparams["policy"])
     return hparams
+
+
+def memory_kinds() -> dict[str, dict[str, Any]]:
+    """The memory kinds of ``memory_kinds.yml``: name -> ``{"memories": [class names], "policy_kwargs": {...}}``."""
+    kinds = yaml.safe_load(MEMORY_KINDS_FILE.read_text(encoding="utf-8"))
+    for name, kind in kinds.items():
+        if not (
+            isinstance(kind, dict) and isinstance(kind.get("memories"), list) and isinstance(kind.get("policy_kwargs"), dict)
+        ):
+            raise HyperparameterError(f"{MEMORY_KINDS_FILE}: kind {name!r} needs a 'memories' list and a 'policy_kwargs' mapping")
+    return kinds
+
+
+def policy_class(policy: str | type) -> type:
+    """The policy class of a name of :attr:`MemoryPPO.policy_aliases` (a class is returned as it is).
+
+    :raises HyperparameterError: the name is not a MemoryPPO policy.
+    """
+    if isinstance(policy, type):
+        return policy
+    if not isinstance(policy, str) or policy not in MemoryPPO.policy_aliases:
+        raise HyperparameterError(
+            f"policy {policy!r} unknown; MemoryPPO's policies are {', '.join(sorted(MemoryPPO.policy_aliases))}"
+        )
+    return MemoryPPO.policy_aliases[policy]
+
+
+def memory_kind(policy: str | type) -> str | None:
+    """The kind in ``memory_kinds.yml`` of a policy's memory class (or of its nearest listed base class); None if unlisted.
+
+    :param policy: a name of :attr:`MemoryPPO.policy_aliases` or a policy class.
+    """
+    memory = getattr(policy_class(policy), "memory_class", None)
+    kinds = memory_kinds()
+    for cls in memory.__mro__ if isinstance(memory, type) else ():
+        for name, kind in kinds.items():
+            if cls.__name__ in kind["memories"]:
+                return name
+    return None
+
+
+def default_policy_kwargs(policy: str | type) -> dict[str, Any]:
+    """The ``policy_kwargs`` of the policy's memory kind (``memory_kinds.yml``); ``{}`` for a memory of no listed kind.
+
+    >>> default_policy_kwargs("MlpGruPolicy")
+    {'lstm_hidden_size': 64}
+
+    :param policy: a name of :attr:`MemoryPPO.policy_aliases` or a policy class.
+    """
+    kind = memory_kind(policy)
+    return copy.deepcopy(memory_kinds()[kind]["policy_kwargs"]) if kind is not None else {}
 
 
 def memory_ppo_kwargs(hparams: dict[str, Any]) -> dict[str, Any]:
@@ -242,16 +317,21 @@ def feed_forward_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
 
 __all__ = [
     "HPARAMS_DIR",
+    "MEMORY_KINDS_FILE",
     "RUN_KEYS",
     "HyperparameterError",
     "activation_class",
     "check_hparams",
+    "default_policy_kwargs",
     "feed_forward_kwargs",
     "hparams_file",
     "load_hparams",
+    "memory_kind",
+    "memory_kinds",
     "memory_ppo_args",
     "memory_ppo_kwargs",
     "merge_hparams",
+    "policy_class",
     "read_hparams_file",
     "valid_keys",
 ]
