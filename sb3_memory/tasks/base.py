@@ -35,8 +35,9 @@ class TaskDistribution(abc.ABC, Generic[TaskT]):
     :param split: ``"train"`` or ``"test"`` (held-out tasks).
     """
 
-    #: How a trial's success is aggregated over its steps: ``"any"`` (solved once, as Meta-World
-    #: counts it) or ``"all"`` (e.g. no crash at any step).
+    #: How a trial's success is aggregated over its steps' :meth:`step_success`: ``"any"`` (solved
+    #: once, as Meta-World counts it) or ``"all"`` (e.g. no crash at any step); see
+    #: :class:`~sb3_memory.tasks.success.EpisodeSuccess`.
     success_mode: str = "any"
 
     def __init__(self, split: str = "train") -> None:
@@ -71,9 +72,22 @@ class TaskDistribution(abc.ABC, Generic[TaskT]):
         """
         return None
 
+    def reset_seed(self, task: TaskT, trial: int) -> int | None:
+        """The seed of the inner ``reset`` that starts trial ``trial`` (0-based) of a meta-episode on ``task``.
+
+        The default, None, seeds trial 0 with the meta-episode's own seed and leaves the later trials
+        unseeded (the env's generator runs on); a distribution whose task *is* a seed returns it for
+        every trial (:class:`~sb3_memory.tasks.seed.SeedTasks`).
+        """
+        return None
+
     def step_success(self, info: dict[str, Any]) -> bool | None:
-        """The success signal of one step (None when the env reports none); default ``info["success"]``."""
-        success = info.get("success")
+        """The success signal of one step (None when the env reports none).
+
+        The default reads ``info["is_success"]`` (the package's contract: the episode's success so far),
+        else ``info["success"]``; either aggregates correctly under ``success_mode = "any"``.
+        """
+        success = info.get("is_success", info.get("success"))
         return None if success is None else bool(success)
 
     def make_env(self, **kwargs: Any) -> gym.Env:

@@ -20,6 +20,7 @@ import numpy as np
 
 from sb3_memory.envs.base import in_test_split
 from sb3_memory.tasks.base import TaskDistribution, check_split, optional_import
+from sb3_memory.tasks.success import SuccessInfo
 
 # The default grid of driver and traffic parameters (3 x 3 x 3 x 3 x 3 = 243 tasks, ~20% held out).
 POLITENESS = (0.0, 0.5, 1.0)  # MOBIL politeness (IDMVehicle: 0)
@@ -115,7 +116,9 @@ class HighwayTasks(TaskDistribution[HighwayTask]):
     is held out (``split="test"``, about ``test_fraction`` of them), so the splits are disjoint and the
     same everywhere. The task is applied through ``reset(options={"config": ...})`` at the first trial
     of a meta-episode and stays in the env's config for its other trials. A trial is a success if the
-    ego vehicle never crashes (``success_mode = "all"`` over ``not info["crashed"]``).
+    ego vehicle never crashes (``success_mode = "all"`` over ``not info["crashed"]``); the envs of
+    :meth:`make_env` report it as ``info["is_success"]``, which SB3's ``rollout/success_rate`` and
+    ``EvalCallback`` read.
 
     :param env_id: a highway-env id whose road is built from ``lanes_count`` and whose traffic from
         ``other_vehicles_type`` (``"highway-fast-v0"``, ``"highway-v0"``).
@@ -198,9 +201,13 @@ class HighwayTasks(TaskDistribution[HighwayTask]):
         return HighwayTasks(self.env_id, split, test_fraction=self.test_fraction, **self.grid)  # type: ignore[arg-type]
 
     def make_env(self, **kwargs: Any) -> gym.Env:
-        """``gym.make(env_id, **kwargs)`` (``config={...}`` for the rest of highway-env's configuration)."""
+        """``gym.make(env_id, **kwargs)`` (``config={...}`` for the rest of highway-env's configuration).
+
+        Wrapped in :class:`~sb3_memory.tasks.success.SuccessInfo`: ``info["is_success"]`` is whether
+        the ego vehicle has not crashed so far.
+        """
         optional_import("highway_env", "highway")
-        return gym.make(self.env_id, **kwargs)
+        return SuccessInfo(gym.make(self.env_id, **kwargs), self.step_success, self.success_mode)
 
     def __repr__(self) -> str:
         return f"HighwayTasks({self.env_id!r}, split={self.split!r}, {len(self.tasks)} tasks)"

@@ -15,6 +15,7 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_memory.tasks.base import TaskDistribution, check_split, optional_import
+from sb3_memory.tasks.success import IS_SUCCESS_KEY, EpisodeSuccess
 
 BENCHMARKS = ("ML1", "ML10", "ML45")
 #: Meta-World's horizon: its envs truncate at this step and raise if stepped past it.
@@ -55,7 +56,9 @@ class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray]):
     partially observable), action ``Box(-1, 1, (4,))``. An episode truncates after
     ``max_episode_steps`` steps (Meta-World's own limit, 500 by default); stepping past it raises, as
     Meta-World does, so a wrapper must reset at truncation (:class:`~sb3_memory.wrappers.MetaEpisode` does).
-    ``info["success"]`` is Meta-World's 0/1 success of the step.
+    ``info["success"]`` is Meta-World's 0/1 success of the step; ``info["is_success"]`` is whether the
+    episode has succeeded at any step so far (Meta-World's criterion, so the last step's is the
+    episode's, as SB3's ``rollout/success_rate`` and ``EvalCallback`` read it).
 
     :param classes: env name -> Meta-World env class (``benchmark.train_classes`` and/or ``test_classes``).
     :param max_episode_steps: the horizon of an episode, at most 500 (shorter trials for small budgets).
@@ -77,6 +80,7 @@ class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray]):
         self._envs: dict[str, Any] = {}
         self._active: Any = None
         self.task: Any = None
+        self._success = EpisodeSuccess("any")
         first = self._env(next(iter(self.classes)))
         self.observation_space = first.observation_space
         self.action_space = first.action_space
@@ -110,12 +114,16 @@ class MetaWorldEnv(gym.Env[np.ndarray, np.ndarray]):
         if seed is not None:
             # Meta-World ignores reset(seed=...); its seed() seeds the generator of the random resets.
             self._active.seed(seed)
+        self._success.reset()
         return self._active.reset()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         if self._active is None:
             raise ValueError("set a task and reset before step")
-        return self._active.step(action)  # type: ignore[no-any-return]
+        obs, reward, terminated, truncated, info = self._active.step(action)
+        # Meta-World's success is per step (the arm may leave the goal again); the episode's is sticky.
+        info = {**info, IS_SUCCESS_KEY: self._success.update(info["success"])}
+        return obs, reward, terminated, truncated, info
 
     def render(self) -> Any:
         return None if self._active is None else self._active.render()
@@ -132,7 +140,7 @@ class MetaWorldTasks(TaskDistribution[Any]):
 
     ``split="train"`` draws from ``benchmark.train_tasks``, ``"test"`` from ``benchmark.test_tasks``
     (ML1: 50 held-out goals of the same env; ML10: 5 held-out classes, ML45: 5). A trial is solved if
-    ``info["success"]`` is 1 at any of its steps (Meta-World's criterion).
+    ``info["success"]`` is 1 at any of its steps (Meta-World's criterion; the env's ``info["is_success"]``).
 
     :param benchmark: ``"ML1"``, ``"ML10"`` or ``"ML45"``.
     :param env_name: the env of ML1 (e.g. ``"reach-v3"``).

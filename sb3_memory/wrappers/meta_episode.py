@@ -11,6 +11,8 @@ from gymnasium.core import ActType, ObsType
 
 from sb3_memory.tasks.base import TaskDistribution
 from sb3_memory.tasks.builtin import TaskEnvTasks, task_env
+from sb3_memory.tasks.seed import SeedTasks
+from sb3_memory.tasks.success import IS_SUCCESS_KEY, EpisodeSuccess
 
 OBSERVATION_KEY = "observation"
 PREV_ACTION_KEY = "prev_action"
@@ -27,6 +29,14 @@ class MetaEpisode(gym.Wrapper[Any, ActType, ObsType, ActType], gym.utils.RecordC
     is then reset ``n_trials`` times on that task. SB3 sees one meta-episode as one episode:
     ``terminated``/``truncated`` are returned only at the end of the last trial (with the inner env's
     flags of that step), so a memory policy keeps its state across trials and learns to adapt.
+
+    **Any gymnasium env.** Without ``tasks=``, a suite env plays its own task family; any other env
+    plays :class:`~sb3_memory.tasks.SeedTasks`: the task is a reset seed. Each meta-episode draws a
+    seed from the wrapper's own generator (seeded by ``reset(seed=...)``, so meta-episodes are
+    reproducible) and every one of its trials resets the inner env with that seed. A procedurally
+    generated env thus keeps its layout across the trials (that is the task) and gets a new one in
+    the next meta-episode; an env with a fixed layout repeats its start state in every trial. For a
+    hidden task of your own (CartPole's pole length, say), subclass :class:`TaskDistribution`.
 
     **Observation.** A ``Dict`` with
 
@@ -48,18 +58,22 @@ class MetaEpisode(gym.Wrapper[Any, ActType, ObsType, ActType], gym.utils.RecordC
     withheld from training (the step returns 0; ``info["env_reward"]`` has the real one) and summed
     separately as the explore return; the thesis uses ``n_exploit=1``.
 
-    **Info.** Every step: ``"trial"`` (0-based index of the trial of this step), ``"exploit"`` and
-    ``"env_reward"``. At the end of a trial: ``"trial_return"`` (environment reward), ``"trial_success"``
-    (the task family's success signal at any step, or at all steps, see
-    :attr:`TaskDistribution.success_mode`), ``"trial_length"`` and ``"trial_final_observation"`` (the
-    inner observation that ended the trial). At the end of the meta-episode, ``"meta_episode"``: a dict
+    **Info.** The inner env's entries, and every step: ``"trial"`` (0-based index of the trial of
+    this step), ``"exploit"``, ``"env_reward"`` and, where the task family reports success,
+    ``"is_success"``: whether the *meta-episode* has succeeded so far (the steps' success signals of
+    :meth:`TaskDistribution.step_success` aggregated over all its trials, at any step or at all steps
+    as :attr:`TaskDistribution.success_mode` says), so that the last step's is what SB3's
+    ``rollout/success_rate`` and ``EvalCallback`` record for the meta-episode. At the end of a trial:
+    ``"trial_return"`` (environment reward), ``"trial_success"`` (the same aggregate over that trial's
+    steps; None without a signal), ``"trial_length"`` and ``"trial_final_observation"`` (the inner
+    observation that ended the trial). At the end of the meta-episode, ``"meta_episode"``: a dict
     with lists ``"returns"``, ``"successes"``, ``"lengths"`` per trial and ``"return"``,
-    ``"explore_return"``, ``"exploit_return"`` (environment reward sums).
+    ``"explore_return"``, ``"exploit_return"`` (environment reward sums), ``"task"``.
 
     :param env: the inner env (a task env of the suite, a Meta-World env from :class:`MetaWorldTasks`, a
         highway-env env, ...). It is never modified besides being reset and having its task set.
     :param tasks: the task distribution; default: the env's own family when it is a
-        :class:`~sb3_memory.envs.base.TaskEnv` (its split).
+        :class:`~sb3_memory.envs.base.TaskEnv` (its split), else :class:`~sb3_memory.tasks.SeedTasks`.
     :param n_trials: inner episodes per meta-episode (>= 1).
     :param n_exploit: ERL² mode: the number of final exploit trials (1 ..  ``n_trials``); None is RL²
         (every trial's reward is trained on, no exploit flag).
@@ -76,8 +90,20 @@ class MetaEpisode(gym.Wrapper[Any, ActType, ObsType, ActType], gym.utils.RecordC
     >>> obs["prev_action"], obs["trial_done"], terminated, info["trial"]
     (array([1., 0., 0., 0.], dtype=float32), array([1.], dtype=float32), False, 0)
     >>> obs, reward, terminated, truncated, info = env.step(0)  # ... and trial 1 ends the meta-episode
-    >>> terminated, info["meta_episode"]["returns"]
-    (True, [0.0, 0.0])
+    >>> terminated, info["meta_episode"]["returns"], info["is_success"]
+    (True, [0.0, 0.0], False)
+
+    Any gymnasium env, with the reset seed as the task: the trials of a meta-episode start alike.
+
+    >>> env = MetaEpisode(gym.make("CartPole-v1"), n_trials=3)
+    >>> env.tasks
+    SeedTasks(split='train')
+    >>> obs, info = env.reset(seed=0)
+    >>> first = obs["observation"]
+    >>> while not obs["trial_done"][0]:  # push left until the pole falls: trial 0 ends
+    ...     obs, reward, terminated, truncated, info = env.step(0)
+    >>> bool((obs["observation"] == first).all())  # trial 1 starts where trial 0 did
+    True
     """
 
     def __init__(
@@ -98,12 +124,7 @@ class MetaEpisode(gym.Wrapper[Any, ActType, ObsType, ActType], gym.utils.RecordC
                 f"or None for RL²; got {n_exploit!r}"
             )
         if tasks is None:
-            if task_env(env) is None:
-                raise ValueError(
-                    f"MetaEpisode cannot hold the task of {env.unwrapped!r} fixed across trials: it is not a sb3_memory TaskEnv. "
-                    "Pass tasks=... (a TaskDistribution: MetaWorldTasks, HighwayTasks, TaskEnvTasks, or your own subclass)"
-                )
-            tasks = TaskEnvTasks.from_env(env)
+            tasks = SeedTasks() if task_env(env) is None else TaskEnvTasks.from_env(env)
         if not isinstance(tasks, TaskDistribution):
             raise ValueError(f"tasks must be a TaskDistribution, got {type(tasks).__name__}")
         tasks.check_env(env)
@@ -158,7 +179,8 @@ class MetaEpisode(gym.Wrapper[Any, ActType, ObsType, ActType], gym.utils.RecordC
         self._prev_action = np.zeros_like(self._action_low)
         self._prev_reward = 0.0
         self._trial_done = 0.0
-        self._trial_success: bool | None = None
+        self._trial_success = EpisodeSuccess(tasks.success_mode)
+        self._meta_success = EpisodeSuccess(tasks.success_mode)
         self._clear_meta_episode()
 
     # --- public state -----------------------------------------------------------------------
@@ -178,7 +200,7 @@ class MetaEpisode(gym.Wrapper[Any, ActType, ObsType, ActType], gym.utils.RecordC
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         """Start a meta-episode: draw a task (or play ``options["task"]``) and reset the inner env on it.
 
-        :param seed: seeds the task draws and the inner env.
+        :param seed: seeds the task draws and (unless the task is itself a seed) the inner env.
         :param options: ``{"task": task}`` plays that task; other keys go to the inner reset.
         """
         if seed is not None:
@@ -192,7 +214,8 @@ class MetaEpisode(gym.Wrapper[Any, ActType, ObsType, ActType], gym.utils.RecordC
         self._task = task
         self._trial = 0
         self._clear_meta_episode()
-        obs, info = self.env.reset(seed=seed, options=self._inner_options(0, options))
+        inner_seed = self.tasks.reset_seed(task, 0)
+        obs, info = self.env.reset(seed=seed if inner_seed is None else inner_seed, options=self._inner_options(0, options))
         self._running = True
         self._prev_action = np.zeros_like(self._action_low)
         self._prev_reward = 0.0
@@ -210,13 +233,10 @@ class MetaEpisode(gym.Wrapper[Any, ActType, ObsType, ActType], gym.utils.RecordC
         info["env_reward"] = env_reward
         self._trial_return += env_reward
         self._trial_length += 1
-        success = self.tasks.step_success(info)
-        if success is not None:
-            self._trial_success = (
-                (self._trial_success or success)
-                if self.tasks.success_mode == "any"
-                else (self._trial_success is not False and success)
-            )
+        step_success = self.tasks.step_success(info)
+        self._trial_success.update(step_success)
+        if self._meta_success.update(step_success) is not None:
+            info[IS_SUCCESS_KEY] = self._meta_success.value
         if exploring:
             self._explore_return += env_reward
         else:
@@ -234,7 +254,9 @@ class MetaEpisode(gym.Wrapper[Any, ActType, ObsType, ActType], gym.utils.RecordC
                 info["meta_episode"] = self._summary()
             else:
                 self._trial += 1
-                obs, _ = self.env.reset(options=self._inner_options(self._trial, {}))
+                obs, _ = self.env.reset(
+                    seed=self.tasks.reset_seed(self._task, self._trial), options=self._inner_options(self._trial, {})
+                )
                 self._trial_done = 1.0
         # ERL²: exploration trials train on nothing; the agent still observes env_reward as prev_reward.
         train_reward = 0.0 if exploring else env_reward
@@ -252,15 +274,16 @@ class MetaEpisode(gym.Wrapper[Any, ActType, ObsType, ActType], gym.utils.RecordC
         self._lengths: list[int] = []
         self._explore_return = 0.0
         self._exploit_return = 0.0
+        self._meta_success.reset()
         self._start_trial()
 
     def _start_trial(self) -> None:
         self._trial_return = 0.0
         self._trial_length = 0
-        self._trial_success = None
+        self._trial_success.reset()
 
     def _end_trial(self, info: dict[str, Any], final_observation: Any) -> None:
-        success = None if self._trial_success is None else bool(self._trial_success)
+        success = self._trial_success.value
         info["trial_return"] = self._trial_return
         info["trial_success"] = success
         info["trial_length"] = self._trial_length

@@ -57,3 +57,31 @@ def test_rejects_other_envs() -> None:
 
     with pytest.raises(ValueError, match="highway-env env"):
         MetaEpisode(MontyHall(), HighwayTasks(), n_trials=2)
+
+
+def test_is_success_is_no_crash_so_far() -> None:
+    # Dense traffic on two lanes and full throttle: the ego vehicle crashes within two steps.
+    env = HighwayTasks().make_env(config={"duration": 5, "vehicles_density": 3.0, "lanes_count": 2})
+    crashes = 0
+    for seed in range(3):
+        env.reset(seed=seed)
+        for _ in range(5):
+            _, _, terminated, truncated, info = env.step(3)  # FASTER
+            assert info["is_success"] is (not info["crashed"])
+            if terminated or truncated:
+                break
+        crashes += info["crashed"]
+    assert crashes, "no crash to check is_success against"
+
+
+def test_meta_episode_success_is_no_crash_in_any_trial() -> None:
+    tasks = HighwayTasks()
+    env = MetaEpisode(tasks.make_env(config={"duration": 3}), tasks, n_trials=2)
+    task = HighwayTask(politeness=0.0, time_wanted=0.8, comfort_acc_max=4.5, vehicles_density=1.5, lanes_count=2)
+    env.reset(seed=0, options={"task": task})
+    for _ in range(20):
+        _, _, terminated, truncated, info = env.step(3)
+        if terminated or truncated:
+            break
+    successes = info["meta_episode"]["successes"]
+    assert len(successes) == 2 and info["is_success"] is all(successes)

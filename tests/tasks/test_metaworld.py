@@ -80,3 +80,55 @@ def test_ml10_test_split_plays_held_out_classes() -> None:
         for _ in range(40):
             env.step(env.action_space.sample())
     assert names <= set(test.env_names)
+
+
+def reach_goal_action(env: MetaWorldEnv, obs: np.ndarray) -> np.ndarray:
+    """Move the hand straight at the (hidden) goal: a reach that succeeds within ~40 steps."""
+    goal = env._active._target_pos  # the goal the observation hides
+    return np.append(np.clip((goal - obs[:3]) * 10, -1, 1), 0.0).astype(np.float32)
+
+
+def test_is_success_stays_once_the_goal_was_reached(reach: MetaWorldTasks) -> None:
+    env = reach.make_env(max_episode_steps=100)
+    reach.set(env, reach.tasks[0])
+    obs, _ = env.reset(seed=0)
+    for _ in range(100):
+        obs, _, _, _, info = env.step(reach_goal_action(env, obs))
+        assert info["is_success"] == bool(info["success"]), "not solved yet: both flags agree"
+        if info["success"]:
+            break
+    assert info["is_success"] is True
+    for _ in range(10):  # move away: Meta-World's per-step success drops, the episode's stays
+        _, _, _, _, info = env.step(np.array([0.0, 0.0, -1.0, 0.0], dtype=np.float32))
+    assert info["success"] == 0.0 and info["is_success"] is True
+    env.reset()
+    assert env.step(np.zeros(4, dtype=np.float32))[4]["is_success"] is False, "a reset starts an unsolved episode"
+
+
+def test_meta_episode_success_from_meta_world(reach: MetaWorldTasks) -> None:
+    env = MetaEpisode(reach.make_env(max_episode_steps=60), reach, n_trials=2)
+    obs, _ = env.reset(seed=0)
+    inner = env.unwrapped
+    for _ in range(60):  # trial 0 reaches the goal, trial 1 idles
+        obs, _, _, _, info = env.step(reach_goal_action(inner, obs["observation"]))  # type: ignore[arg-type]
+    assert info["trial_success"] is True and info["is_success"] is True
+    for _ in range(60):
+        _, _, _, truncated, info = env.step(np.zeros(4, dtype=np.float32))
+    assert truncated and info["meta_episode"]["successes"] == [True, False] and info["is_success"] is True
+
+
+def test_sb3_success_rate_and_eval_callback_read_meta_world(reach: MetaWorldTasks) -> None:
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.env_util import make_vec_env
+
+    def make() -> MetaWorldEnv:
+        env = reach.make_env(max_episode_steps=4)
+        reach.set(env, reach.tasks[0])
+        return env
+
+    callback = EvalCallback(make_vec_env(make, n_envs=1), n_eval_episodes=2, eval_freq=8, verbose=0)
+    model = PPO("MlpPolicy", make_vec_env(make, n_envs=1), n_steps=8, batch_size=8, n_epochs=1, seed=0, device="cpu")
+    model.learn(8, callback=callback)
+    assert len(model.ep_success_buffer) == 2, "rollout/success_rate found no info['is_success']"
+    assert len(callback._is_success_buffer) == 2, "EvalCallback found no info['is_success']"

@@ -220,9 +220,7 @@ def test_bad_n_exploit(n_exploit: object) -> None:
         MetaEpisode(MontyHall(), n_trials=3, n_exploit=n_exploit)  # type: ignore[arg-type]
 
 
-def test_env_whose_task_cannot_be_held_fixed() -> None:
-    with pytest.raises(ValueError, match="Pass tasks="):
-        MetaEpisode(gym.make("CartPole-v1"), n_trials=2)
+def test_wrong_task_distribution_for_the_env() -> None:
     with pytest.raises(ValueError, match="not a sb3_memory TaskEnv"):
         MetaEpisode(gym.make("CartPole-v1"), TaskEnvTasks.from_class(MontyHall), n_trials=2)
     with pytest.raises(ValueError, match="must be a TaskDistribution"):
