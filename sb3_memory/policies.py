@@ -10,6 +10,7 @@ the number of chunks in a minibatch and ``T`` the chunk length. ``B`` is read fr
 
 from __future__ import annotations
 
+import sys
 from typing import Any, ClassVar, NamedTuple, TypeVar, cast
 
 import numpy as np
@@ -447,7 +448,11 @@ def register_policy(policy_class: PolicyClass) -> PolicyClass:
 
 
 def policy_family(
-    family: str, memory_class: type[Memory], base: type[MemoryActorCriticPolicy] = MemoryActorCriticPolicy, doc: str = ""
+    family: str,
+    memory_class: type[Memory],
+    base: type[MemoryActorCriticPolicy] = MemoryActorCriticPolicy,
+    doc: str = "",
+    module: str | None = None,
 ) -> tuple[type[MemoryActorCriticPolicy], ...]:
     """The ``Mlp``, ``Cnn`` and ``MultiInput`` policies of one memory, registered in :data:`POLICY_ALIASES`.
 
@@ -460,14 +465,17 @@ def policy_family(
     :param base: the policy class they subclass (:class:`RnnActorCriticPolicy` for sb3-contrib's
         option names).
     :param doc: what the policies are, the first words of their docstrings.
+    :param module: the module the classes are assigned in, under their names; by default the
+        caller's (as ``collections.namedtuple`` does), so that pickling finds them by name.
     :return: the three classes, in the order Mlp, Cnn, MultiInput.
     """
+    module = module or sys._getframe(1).f_globals.get("__name__", "__main__")
     classes = []
     for kind, (extractor, inputs) in _OBSERVATION_KINDS.items():
         name = f"{kind}{family}Policy"
         namespace = {
-            "__module__": __name__,
-            "__qualname__": name,  # so that pickling (model.zip) finds the class by name in this module
+            "__module__": module,
+            "__qualname__": name,  # so that pickling (model.zip) finds the class by name in its module
             "__doc__": f"{doc} for {inputs}; its options: :class:`{base.__name__}`.",
             "memory_class": memory_class,
             "default_features_extractor_class": extractor,

@@ -13,8 +13,9 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import sb3_memory
 from sb3_memory import MemoryPPO, MetaEpisode
+from sb3_memory.memory import Memory
 from sb3_memory.memory.lstm import LSTMState
-from sb3_memory.policies import POLICY_ALIASES, MemoryActorCriticPolicy
+from sb3_memory.policies import POLICY_ALIASES, MemoryActorCriticPolicy, policy_family
 
 
 def cartpole(n_envs: int = 2) -> Any:
@@ -177,3 +178,55 @@ def test_predict_with_the_state_equals_the_acting_forward(policy: str) -> None:
             )
         assert np.array_equal(actions, expected.numpy()), step
         starts = np.array([step == 5, False])
+
+
+# --- a new memory is one file and one line ------------------------------------------------------------
+
+
+class LeakyAverage(Memory):
+    """A user's memory: an exponential average of the features, reset at episode starts."""
+
+    def __init__(self, input_dim: int, decay: float = 0.9) -> None:
+        super().__init__(input_dim)
+        self.output_dim = input_dim
+        self.decay = decay
+
+    def initial_state(self, batch_size: int, device: th.device | str = "cpu") -> th.Tensor:
+        return th.zeros(batch_size, self.input_dim, device=device)
+
+    def forward(self, x: th.Tensor, state: Any, episode_starts: th.Tensor, *, return_state: bool = True) -> tuple[th.Tensor, Any]:
+        outputs = []
+        for t in range(x.shape[0]):
+            state = self.decay * self.reset_state(state, episode_starts[t]) + (1 - self.decay) * x[t]
+            outputs.append(state)
+        return th.stack(outputs), state
+
+
+@pytest.fixture
+def leaky_average_policies() -> Any:
+    """The user's line, ``MlpLeakyAveragePolicy, ... = policy_family("LeakyAverage", LeakyAverage)``,
+    unregistered afterwards so that other tests see the package's policies only."""
+    classes = policy_family("LeakyAverage", LeakyAverage)
+    globals().update({policy_class.__name__: policy_class for policy_class in classes})  # pickled by name
+    yield classes
+    for policy_class in classes:
+        del POLICY_ALIASES[policy_class.__name__], globals()[policy_class.__name__]
+
+
+def test_one_line_registers_a_users_memory_that_trains_saves_and_loads(leaky_average_policies: Any, tmp_path: Any) -> None:
+    mlp_policy = leaky_average_policies[0]
+    assert MemoryPPO.policy_aliases["MlpLeakyAveragePolicy"] is mlp_policy
+    model = MemoryPPO(
+        "MlpLeakyAveragePolicy",
+        cartpole(),
+        n_steps=16,
+        batch_size=16,
+        n_epochs=1,
+        policy_kwargs=dict(memory_kwargs=dict(decay=0.5)),
+    )
+    model.learn(32)
+    model.save(tmp_path / "model.zip")
+    loaded = MemoryPPO.load(tmp_path / "model.zip")
+    assert type(loaded.policy) is mlp_policy and loaded.policy.memory_actor.decay == 0.5
+    with pytest.raises(ValueError, match="a policy named 'MlpLeakyAveragePolicy' is registered already"):
+        policy_family("LeakyAverage", LeakyAverage)
