@@ -87,7 +87,8 @@ def evaluate_meta(
 
     :param model: anything with ``predict(observation, state, episode_start, deterministic)``.
     :param env_fn: builds the inner env (as for training; it is wrapped in :class:`MetaEpisode` here).
-    :param tasks: the tasks to adapt to, usually the test split (``tasks.with_split("test")``).
+    :param tasks: the tasks to adapt to, usually the test split (``tasks.with_split("test")``); for an
+        env without a task family, ``SeedTasks("test")`` (held-out reset seeds).
     :param n_tasks: meta-episodes, one task each.
     :param n_trials: adaptation trials per meta-episode.
     :param n_eval_trials: trials played after the adaptation, from the adapted memory state.

@@ -105,3 +105,13 @@ def test_options_task_plays_that_seed() -> None:
 
 def test_task_envs_keep_their_own_family_by_default() -> None:
     assert isinstance(MetaEpisode(MontyHall(), n_trials=2).tasks, TaskEnvTasks)
+
+
+def test_evaluate_meta_on_held_out_seeds_of_a_plain_gymnasium_env() -> None:
+    from sb3_memory import MemoryPPO, evaluate_meta
+
+    env = MetaEpisode(gym.make("CartPole-v1"), n_trials=2)
+    model = MemoryPPO("MultiInputGruPolicy", env, n_steps=16, batch_size=16, seed=0, device="cpu")
+    runs = [evaluate_meta(model, lambda: gym.make("CartPole-v1"), SeedTasks("test"), n_tasks=3, n_trials=2) for _ in range(2)]
+    assert runs[0].returns.shape == (3, 2) and np.array_equal(runs[0].returns, runs[1].returns)
+    assert all(seed >= 2**31 for seed in runs[0].tasks) and np.isnan(runs[0].successes).all()
