@@ -96,7 +96,7 @@ def check_observation_kind(
     if extractor not in (FlattenExtractor, NatureCNN, CombinedExtractor):
         return  # a specialised extractor (the Neural Map's) checks the space itself
     is_dict = isinstance(observation_space, spaces.Dict)
-    if is_dict and not issubclass(extractor, CombinedExtractor):
+    if isinstance(observation_space, spaces.Dict) and not issubclass(extractor, CombinedExtractor):
         raise ValueError(
             f"{policy_name} embeds a single Box observation, but the observation space is a Dict "
             f"({sorted(observation_space.spaces)}): use {sibling('MultiInput')} (a MetaEpisode wrapper makes "
