@@ -90,3 +90,11 @@ def test_star_import_gives_every_public_name() -> None:
     namespace: dict[str, object] = {}
     exec("from sb3_memory import *", namespace)
     assert set(sb3_memory.__all__) <= set(namespace)
+
+
+def test_the_package_exports_every_policy_of_the_alias_table() -> None:
+    from sb3_memory.policies import POLICY_ALIASES
+
+    assert set(POLICY_ALIASES) <= set(sb3_memory.__all__)
+    for name, policy_class in POLICY_ALIASES.items():
+        assert getattr(sb3_memory, name) is policy_class

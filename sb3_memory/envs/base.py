@@ -13,6 +13,12 @@ the task of the next episode, and ``reset`` either draws a new task or keeps the
 
 ``split="test"`` draws from the held-out tasks; ``"train"`` never produces one of them.
 
+**Success.** Every env of the suite reports its own ``info["success"]`` and SB3's
+``info["is_success"]``: whether the episode has succeeded at some step so far, so that the info of
+the last step holds the episode's answer (SB3's ``Monitor`` and ``EvalCallback`` read it there) even
+where a success was reached earlier (Repeating, MetaFetch, Numpad). :meth:`TaskEnv._with_is_success`
+computes it for all of them.
+
 **Position signals** (for the Neural Map). With ``position_signals=True`` a navigation env adds to
 its observation (a Dict; a non-Dict observation moves under the key ``"observation"``):
 
@@ -87,6 +93,7 @@ class TaskEnv(gym.Env[ObsType, ActType], Generic[ObsType, ActType]):
         self.resample_task = bool(resample_task)
         self._task: Any = None
         self._task_pending = False
+        self._episode_success = False
 
     @property
     def task(self) -> Any:
@@ -111,6 +118,19 @@ class TaskEnv(gym.Env[ObsType, ActType], Generic[ObsType, ActType]):
         self.validate_task(task)
         self._task = task
         self._task_pending = True
+
+    def _with_is_success(self, info: dict[str, Any], *, new_episode: bool = False) -> dict[str, Any]:
+        """``info`` with ``"is_success"``: whether ``info["success"]`` has held at some step of this episode.
+
+        Pass the info of every ``reset`` (with ``new_episode=True``: nothing has succeeded yet, and
+        a reset's info need not carry ``"success"``) and of every ``step`` through it.
+
+        :param info: the info dict of the step (changed in place and returned).
+        :param new_episode: True for the info of a ``reset``.
+        """
+        self._episode_success = not new_episode and (self._episode_success or bool(info["success"]))
+        info["is_success"] = self._episode_success
+        return info
 
     def _select_task(self, options: dict[str, Any] | None) -> Any:
         """The task of the episode a ``reset`` with these options starts; call it from ``reset``."""

@@ -104,10 +104,10 @@ class ColorChoice(TaskEnv[Any, np.int64]):
     out a fixed ``test_fraction`` of the goal placements (by a hash of the set of goal cells,
     :func:`placement_in_test_split`); training never draws one of them.
 
-    ``info`` at every step (the metrics of the thesis's Tab. 5.1): ``"success"`` (the good goal was
-    entered), ``"goal_entered"`` (the index of the goal entered at this step, or -1), and
-    ``"goal_reward"`` (its reward, 0 when none). The "visited goals" of an exploration phase is the
-    number of distinct entered goals over its trials.
+    ``info`` at every step (the metrics of the thesis's Tab. 5.1): ``"success"`` and ``"is_success"``
+    (the good goal was entered; at reset ``is_success`` alone), ``"goal_entered"`` (the index of the
+    goal entered at this step, or -1), and ``"goal_reward"`` (its reward, 0 when none). The "visited
+    goals" of an exploration phase is the number of distinct entered goals over its trials.
 
     Scores per episode (defaults, measured over 20,000 episodes): the BFS oracle
     (:func:`oracle_action`) always succeeds, return 1.0, in 6.3 steps on average; a uniformly random
@@ -274,7 +274,7 @@ class ColorChoice(TaskEnv[Any, np.int64]):
             self._heading = int(self.np_random.integers(4))
         self._t = 0
         self._ego_motion = np.zeros(3, dtype=np.float32)
-        return self._observation(), {}
+        return self._observation(), self._with_is_success({}, new_episode=True)
 
     def step(self, action: np.int64 | int) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         action = int(action)
@@ -299,7 +299,7 @@ class ColorChoice(TaskEnv[Any, np.int64]):
         if goal >= 0:
             reward = self.good_reward if goal == self._task.good else self.bad_reward
         info = {"success": goal >= 0 and goal == self._task.good, "goal_entered": goal, "goal_reward": reward}
-        return self._observation(), reward, goal >= 0, goal < 0 and self._t >= self.max_steps, info
+        return self._observation(), reward, goal >= 0, goal < 0 and self._t >= self.max_steps, self._with_is_success(info)
 
     def render(self) -> np.ndarray | None:
         """Top-down RGB ``uint8`` image of the room and its walls, 16 pixels a cell.

@@ -34,6 +34,9 @@ cells (defaults: Indicator 10, Repeating 20, Minotaur 20 steps per cell); ``trun
 training split never draws one of them (:func:`~sb3_memory.envs.maze.sample_maze`); tower places,
 heading and torch colour are drawn fresh in both.
 
+``info`` carries each task's ``success`` and, as every env of the suite, ``is_success`` (see
+:mod:`sb3_memory.envs.base`).
+
 The tasks differ only in what entering a tower does (:class:`IndicatorMaze`, :class:`RepeatingMaze`,
 :class:`MinotaurMaze`); :func:`oracle_action` plays each optimally from the hidden task.
 """
@@ -327,7 +330,7 @@ class DoomMaze(TaskEnv[Any, np.int64]):
         self._visit()
         self._distance_cache = {}
         self._reset_task_state()
-        return self._observation(EGO_STILL), self._info()
+        return self._observation(EGO_STILL), self._with_is_success(self._info(), new_episode=True)
 
     def step(self, action: np.int64 | int) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         action = int(action)
@@ -345,7 +348,7 @@ class DoomMaze(TaskEnv[Any, np.int64]):
                     ego = EGO_STILL  # a jump to the start, reported like a reset
         self._t += 1
         truncated = not terminated and self._t >= self.horizon
-        return self._observation(ego), reward, terminated, truncated, self._info()
+        return self._observation(ego), reward, terminated, truncated, self._with_is_success(self._info())
 
     def _visit(self) -> None:
         # Cells sit at odd coordinates; passages between them do not count as visited places.

@@ -55,7 +55,7 @@ sizes 7-11, 7% at 13-15), and 29% at horizon 500 on either split. The thesis rep
 (train, horizon 100; 41.9% and 25.7%) and 38.8% (test, horizon 500) in Table 2.1. Its mazes must be
 easier to stumble through than ours, and the text does not say how.
 
-``info`` at every step: ``success`` (the correct goal is reached), ``correct_goal``, ``wrong_goal``,
+``info`` at every step: ``success`` and ``is_success`` (the correct goal is reached), ``correct_goal``, ``wrong_goal``,
 ``maze_size``, and ``visited_fraction`` (the share of the maze's open squares visited so far, the
 start included). With ``position_signals=True`` the observation is a Dict with the keys of
 ``sb3_memory.envs.base`` (wall-grid ``(row, col)``, heading, ego-motion).
@@ -310,7 +310,7 @@ class GoalSearch(TaskEnv[Any, np.int64]):
         self._visited[start] = True
         self._n_visited = 1
         self._n_open = int((~walls).sum())
-        return self._observation(), self._info(correct=False, wrong=False)
+        return self._observation(), self._with_is_success(self._info(correct=False, wrong=False), new_episode=True)
 
     def step(self, action: np.int64 | int) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         action = int(action)
@@ -334,7 +334,7 @@ class GoalSearch(TaskEnv[Any, np.int64]):
         reward = 1.0 if correct else -1.0 if wrong else 0.0
         terminated = correct or wrong
         truncated = not terminated and self.max_episode_steps is not None and self._t >= self.max_episode_steps
-        return self._observation(), reward, terminated, truncated, self._info(correct=correct, wrong=wrong)
+        return self._observation(), reward, terminated, truncated, self._with_is_success(self._info(correct=correct, wrong=wrong))
 
     def _observation(self) -> Any:
         row, col = self._cell

@@ -113,7 +113,7 @@ class IMaze(TaskEnv[Any, np.int64]):
     (including the junctions with the top and bottom rows) in an episode; ``truncated`` after
     ``horizon`` steps.
 
-    **info** (every step and at reset): ``"success"`` (the goal was entered), ``"goal_reached"``
+    **info** (every step and at reset): ``"success"`` and ``"is_success"`` (the goal was entered), ``"goal_reached"``
     (either bottom corner was entered: success rate 0.5 with this True means goals are reached
     but the indicator is not used, the local optimum of thesis Fig. 7.7), ``"indicator_seen"``
     (the indicator has been in view this episode).
@@ -225,7 +225,7 @@ class IMaze(TaskEnv[Any, np.int64]):
         self._column_visited[:] = False
         self._success = self._goal_reached = False
         self._indicator_seen = bool(self._sees_indicator[self._row, self._col, self._heading])
-        return self._observation(EGO_STILL), self._info()
+        return self._observation(EGO_STILL), self._with_is_success(self._info(), new_episode=True)
 
     def step(self, action: np.int64 | int) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         action = int(action)
@@ -247,7 +247,7 @@ class IMaze(TaskEnv[Any, np.int64]):
         if self._sees_indicator[self._row, self._col, self._heading]:
             self._indicator_seen = True
         truncated = not terminated and self._t >= self.horizon
-        return self._observation(ego), reward, terminated, truncated, self._info()
+        return self._observation(ego), reward, terminated, truncated, self._with_is_success(self._info())
 
     # -- rendering -----------------------------------------------------------------------------------
 

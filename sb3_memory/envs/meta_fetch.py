@@ -122,7 +122,7 @@ class MetaFetch(TaskEnv[Any, np.int64]):
 
     **info** (every step and at reset): ``"objects_fetched"`` (rewarded fetches this episode, the
     return; the y-axis of thesis Fig. 7.5, left), ``"completions"`` (full sequences fetched),
-    ``"success"`` (at least one completion; Fig. 7.5, right), ``"sequence_resets"`` (wrong objects
+    ``"success"`` and ``"is_success"`` (at least one completion; Fig. 7.5, right), ``"sequence_resets"`` (wrong objects
     entered while some were collected; a wrong object with none collected changes nothing).
 
     **Scores** (300 steps): uniform random actions (2000 episodes) — 4 objects: return 0.93,
@@ -275,7 +275,7 @@ class MetaFetch(TaskEnv[Any, np.int64]):
         self._t = 0
         self._paid = 0
         self._fetched = self._completions = self._resets = 0
-        return self._observation(EGO_STILL), self._info()
+        return self._observation(EGO_STILL), self._with_is_success(self._info(), new_episode=True)
 
     def step(self, action: np.int64 | int) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         action = int(action)
@@ -302,7 +302,7 @@ class MetaFetch(TaskEnv[Any, np.int64]):
                 self._resets += 1
                 self._reset_objects()
         truncated = self._t >= self.horizon
-        return self._observation(ego), reward, False, truncated, self._info()
+        return self._observation(ego), reward, False, truncated, self._with_is_success(self._info())
 
     # -- rendering -----------------------------------------------------------------------------------
 

@@ -40,7 +40,7 @@ class MontyHall(TaskEnv[np.ndarray, np.int64]):
 
     ``info`` (the metrics of the thesis's Tab. 5.1) at the step:
 
-    * ``"success"`` — the good door was opened;
+    * ``"success"`` and ``"is_success"`` — the good door was opened (at reset ``is_success`` alone);
     * ``"goal_entered"`` — the door opened, or -1 for the NOOP (the "visited goals" count of an
       exploration phase is the number of distinct non-negative values over its trials);
     * ``"goal_reward"`` — the reward of the door opened (0 for the NOOP).
@@ -101,7 +101,7 @@ class MontyHall(TaskEnv[np.ndarray, np.int64]):
         self._select_task(options)
         self._task = int(self._task)
         self._opened = -1
-        return self._observation.copy(), {}
+        return self._observation.copy(), self._with_is_success({}, new_episode=True)
 
     def step(self, action: np.int64 | int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         action = int(action)
@@ -110,7 +110,7 @@ class MontyHall(TaskEnv[np.ndarray, np.int64]):
         door = action - 1
         reward = self.noop_reward if action == NOOP else self.good_reward if door == self._task else self.bad_reward
         self._opened = door
-        info = {"success": door == self._task, "goal_entered": door, "goal_reward": reward}
+        info = self._with_is_success({"success": door == self._task, "goal_entered": door, "goal_reward": reward})
         return self._observation.copy(), reward, True, False, info
 
     def render(self) -> np.ndarray | None:

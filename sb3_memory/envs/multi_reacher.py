@@ -102,7 +102,7 @@ class MultiReacher(TaskEnv[np.ndarray, np.ndarray]):
 
     Reward 0 while no target is within ``distance_threshold`` of the fingertip; when one is (the
     nearest, should several be), the episode terminates with that target's reward. ``horizon``
-    steps truncate it. ``info``: ``success`` (the good target was reached), ``target_reached``
+    steps truncate it. ``info``: ``success`` and ``is_success`` (the good target was reached), ``target_reached``
     (its index, -1 if none yet) and ``target_reward`` (its reward, 0 if none); ``goal_entered`` and
     ``goal_reward`` repeat the last two under the keys of the other §5.3 envs.
 
@@ -309,7 +309,7 @@ class MultiReacher(TaskEnv[np.ndarray, np.ndarray]):
         self._reacher.set_state(qpos, qvel)
         self._t = 0
         self._reached = -1
-        return self._observation(), self._info()
+        return self._observation(), self._with_is_success(self._info(), new_episode=True)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         import mujoco
@@ -327,7 +327,7 @@ class MultiReacher(TaskEnv[np.ndarray, np.ndarray]):
             self._reached = nearest
             reward = self._target_reward(nearest)
         truncated = not terminated and self._t >= self.horizon
-        return self._observation(), reward, terminated, truncated, self._info()
+        return self._observation(), reward, terminated, truncated, self._with_is_success(self._info())
 
     # gymnasium's MuJoCo envs pickle as their constructor arguments (EzPickle), which loses the
     # simulation state; carry it over so that a copied or pickled env goes on where it was.

@@ -123,8 +123,8 @@ class Numpad(TaskEnv[Any, np.ndarray]):
 
     ``info`` at every step: ``"pad_pressed"`` (the pad pressed at this step, -1 for none),
     ``"sequence_progress"`` (pads lit in the current attempt), ``"completed_sequences"`` (full
-    sequences so far in the episode), ``"wrong_presses"`` (clears so far). The thesis reports the
-    episode return.
+    sequences so far in the episode), ``"wrong_presses"`` (clears so far), ``"success"`` and
+    ``"is_success"`` (at least one full sequence). The thesis reports the episode return.
 
     Scores per 500-step episode (default physics, full-length sequences), measured: the oracle
     (:class:`NumpadOracle`, which knows the sequence and steers through the gaps between pad
@@ -327,6 +327,7 @@ class Numpad(TaskEnv[Any, np.ndarray]):
             "sequence_progress": self._progress,
             "completed_sequences": self._completed,
             "wrong_presses": self._wrong,
+            "success": self._completed > 0,
         }
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
@@ -355,7 +356,7 @@ class Numpad(TaskEnv[Any, np.ndarray]):
         self._heading = 0.0
         self._ego_motion = (0.0, 0.0, 0.0)
         self._t = 0
-        return self._observation(), self._info(-1)
+        return self._observation(), self._with_is_success(self._info(-1), new_episode=True)
 
     def _press(self, pad: int) -> float:
         self._presses += 1
@@ -420,7 +421,7 @@ class Numpad(TaskEnv[Any, np.ndarray]):
         self._previous_action = (a_x, a_y, a_jump)
         self._previous_reward = reward
         self._t += 1
-        return self._observation(), reward, False, self._t >= self.max_steps, self._info(pressed)
+        return self._observation(), reward, False, self._t >= self.max_steps, self._with_is_success(self._info(pressed))
 
     def render(self) -> np.ndarray | None:
         """Top-down RGB ``uint8`` image ``[64 N, 64 N, 3]``: row 0 of the pads at the top.

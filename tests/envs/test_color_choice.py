@@ -46,15 +46,15 @@ def test_good_and_bad_goals_end_the_episode() -> None:
     env.reset(seed=0, options={"task": TASK, "start": (4, 6, SOUTH)})
     _, reward, terminated, truncated, info = env.step(FORWARD)
     assert (reward, terminated, truncated) == (0.0, False, False)
-    assert info == {"success": False, "goal_entered": -1, "goal_reward": 0.0}
+    assert info == {"success": False, "is_success": False, "goal_entered": -1, "goal_reward": 0.0}
     _, reward, terminated, truncated, info = env.step(FORWARD)
     assert (reward, terminated, truncated) == (1.0, True, False)
-    assert info == {"success": True, "goal_entered": 1, "goal_reward": 1.0}
+    assert info == {"success": True, "is_success": True, "goal_entered": 1, "goal_reward": 1.0}
 
     env.reset(options={"keep_task": True, "start": (0, 4, WEST)})
     _, reward, terminated, _, info = env.step(FORWARD)
     assert (reward, terminated) == (-1.0, True)
-    assert info == {"success": False, "goal_entered": 0, "goal_reward": -1.0}
+    assert info == {"success": False, "is_success": False, "goal_entered": 0, "goal_reward": -1.0}
 
 
 def test_turning_and_walls() -> None:

@@ -53,7 +53,7 @@ def test_right_order_pays_each_object_and_completion_resets() -> None:
     env.reset(seed=0, options={"task": MetaFetchTask(((1, 2), (1, 3), (1, 4), (1, 5))), "start": START_WEST_OF_A})
     assert steps(env, [FORWARD] * 4) == [1.0] * 4
     _, _, terminated, truncated, info = env.step(TURN_LEFT)
-    assert info == {"objects_fetched": 4, "completions": 1, "success": True, "sequence_resets": 0}
+    assert info == {"objects_fetched": 4, "completions": 1, "success": True, "is_success": True, "sequence_resets": 0}
     assert not terminated and not truncated
     # The agent stays on the last object's cell; every object shows as uncollected again.
     assert (env._row, env._col) == (1, 5)

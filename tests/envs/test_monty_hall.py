@@ -23,7 +23,8 @@ def test_rewards_per_door_and_one_step_episodes() -> None:
         assert obs.tolist() == [0.0]
         obs, r, terminated, truncated, info = env.step(action)
         assert (r, terminated, truncated) == (reward, True, False)
-        assert info == {"success": action == 3, "goal_entered": action - 1, "goal_reward": reward}
+        success = action == 3
+        assert info == {"success": success, "is_success": success, "goal_entered": action - 1, "goal_reward": reward}
         assert obs in env.observation_space
 
 

@@ -48,7 +48,14 @@ def test_spaces_and_observation_layout() -> None:
     assert isinstance(env.action_space, spaces.MultiDiscrete) and env.action_space.nvec.tolist() == [3, 3]
     obs, info = env.reset(seed=0)
     assert obs.shape == (14,) and obs.dtype == np.float32
-    assert info == {"success": False, "target_reached": -1, "target_reward": 0.0, "goal_entered": -1, "goal_reward": 0.0}
+    assert info == {
+        "success": False,
+        "is_success": False,
+        "target_reached": -1,
+        "target_reward": 0.0,
+        "goal_entered": -1,
+        "goal_reward": 0.0,
+    }
     np.testing.assert_allclose(obs[8:].reshape(3, 2), np.array(env.task.targets), atol=1e-6)
     np.testing.assert_allclose(obs[:2] ** 2 + obs[2:4] ** 2, 1.0, atol=1e-5)
     assert MultiReacher(n_targets=4, observe_targets=False).observation_space.shape == (8,)
