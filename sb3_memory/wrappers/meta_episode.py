@@ -60,10 +60,12 @@ class MetaEpisode(gym.Wrapper[Any, ActType, ObsType, ActType], gym.utils.RecordC
 
     **Info.** The inner env's entries, and every step: ``"trial"`` (0-based index of the trial of
     this step), ``"exploit"``, ``"env_reward"`` and, where the task family reports success,
-    ``"is_success"``: whether the *meta-episode* has succeeded so far (the steps' success signals of
-    :meth:`TaskDistribution.step_success` aggregated over all its trials, at any step or at all steps
-    as :attr:`TaskDistribution.success_mode` says), so that the last step's is what SB3's
-    ``rollout/success_rate`` and ``EvalCallback`` record for the meta-episode. At the end of a trial:
+    ``"is_success"``: whether the *current trial* has succeeded so far (the steps' success signals of
+    :meth:`TaskDistribution.step_success`, at any step or at all steps as
+    :attr:`TaskDistribution.success_mode` says). The last step's is the last trial's success, the
+    meta-episode's outcome after adapting (the thesis's exploit success): what SB3's
+    ``rollout/success_rate`` and ``EvalCallback`` record for the meta-episode, and what
+    ``sb3-memory evaluate`` and ``memory/success_rate`` report. At the end of a trial:
     ``"trial_return"`` (environment reward), ``"trial_success"`` (the same aggregate over that trial's
     steps; None without a signal), ``"trial_length"`` and ``"trial_final_observation"`` (the inner
     observation that ended the trial). At the end of the meta-episode, ``"meta_episode"``: a dict
@@ -180,7 +182,6 @@ class MetaEpisode(gym.Wrapper[Any, ActType, ObsType, ActType], gym.utils.RecordC
         self._prev_reward = 0.0
         self._trial_done = 0.0
         self._trial_success = EpisodeSuccess(tasks.success_mode)
-        self._meta_success = EpisodeSuccess(tasks.success_mode)
         self._clear_meta_episode()
 
     # --- public state -----------------------------------------------------------------------
@@ -234,9 +235,8 @@ class MetaEpisode(gym.Wrapper[Any, ActType, ObsType, ActType], gym.utils.RecordC
         self._trial_return += env_reward
         self._trial_length += 1
         step_success = self.tasks.step_success(info)
-        self._trial_success.update(step_success)
-        if self._meta_success.update(step_success) is not None:
-            info[IS_SUCCESS_KEY] = self._meta_success.value
+        if self._trial_success.update(step_success) is not None:
+            info[IS_SUCCESS_KEY] = self._trial_success.value
         if exploring:
             self._explore_return += env_reward
         else:
@@ -274,7 +274,6 @@ class MetaEpisode(gym.Wrapper[Any, ActType, ObsType, ActType], gym.utils.RecordC
         self._lengths: list[int] = []
         self._explore_return = 0.0
         self._exploit_return = 0.0
-        self._meta_success.reset()
         self._start_trial()
 
     def _start_trial(self) -> None:

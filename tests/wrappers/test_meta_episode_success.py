@@ -1,4 +1,4 @@
-"""MetaEpisode's info["is_success"]: the meta-episode's success so far, as SB3 reads it."""
+"""MetaEpisode's info["is_success"]: the current trial's success so far, so that SB3 reads the last trial's."""
 
 from __future__ import annotations
 
@@ -20,15 +20,16 @@ def play(env: MetaEpisode, actions: list[int], task: int) -> list[dict]:
     return [env.step(action)[4] for action in actions]
 
 
-def test_is_success_is_the_meta_episode_success_so_far_and_trials_keep_their_own() -> None:
+def test_is_success_is_the_trials_success_so_far_and_the_last_trials_at_the_end() -> None:
     env = MetaEpisode(MontyHall(n_doors=3), n_trials=3)
     good = 1 + 2
     infos = play(env, [1, good, 1], task=2)
-    assert [info["is_success"] for info in infos] == [False, True, True], "success at any step so far"
+    # A success in an earlier trial does not make the meta-episode a success: its outcome is the last trial's.
+    assert [info["is_success"] for info in infos] == [False, True, False]
     assert [info["trial_success"] for info in infos] == [False, True, False]
     assert infos[-1]["meta_episode"]["successes"] == [False, True, False]
     assert [info["success"] for info in infos] == [False, True, False], "the inner env's own key passes through"
-    assert play(env, [1, 1, 1], task=2)[-1]["is_success"] is False, "a new meta-episode starts unsolved"
+    assert play(env, [1, 1, good], task=2)[-1]["is_success"] is True, "solved in the last trial"
 
 
 class NoFailureTasks(TaskEnvTasks):
@@ -40,7 +41,7 @@ class NoFailureTasks(TaskEnvTasks):
 def test_success_mode_all_needs_every_step() -> None:
     env = MetaEpisode(MontyHall(n_doors=3), NoFailureTasks.from_class(MontyHall, n_doors=3), n_trials=3)
     infos = play(env, [3, 1, 3], task=2)
-    assert [info["is_success"] for info in infos] == [True, False, False]
+    assert [info["is_success"] for info in infos] == [True, False, True]
     assert infos[-1]["meta_episode"]["successes"] == [True, False, True]
 
 
