@@ -27,6 +27,7 @@ from sb3_memory.envs.base import (
     in_test_split,
     position_signals,
 )
+from sb3_memory.envs.images import check_image_scale, scale_image, scaled_image_space
 
 FORWARD, LEFT, RIGHT = grid.FORWARD, grid.TURN_LEFT, grid.TURN_RIGHT  # the actions
 
@@ -48,6 +49,7 @@ WALL_COLOUR = np.array([0.5, 0.5, 0.5], dtype=np.float32)
 FLOOR_COLOUR = np.array([0.0, 0.0, 0.0], dtype=np.float32)
 
 _CELL_PIXELS = 16  # render scale
+_IMAGE_AXES = (0, 1)  # the height and width axes of the view (channel last)
 
 
 @dataclass(frozen=True)
@@ -99,6 +101,11 @@ class ColorChoice(TaskEnv[Any, np.int64]):
     the view under ``"observation"`` plus ``"position"`` (room cell ``(row, col)``), ``"heading"``
     and ``"ego_motion"`` (see :mod:`sb3_memory.envs.base`).
 
+    With ``image_scale=k`` the view is an SB3 image instead, large enough for the ``Cnn*``
+    policies from ``k = 8`` on (40 x 40 pixels with the default view; :mod:`sb3_memory.envs.images`):
+    ``Box(0, 255, (k view_depth, k view_width, 3), uint8)``, each cell ``k x k`` pixels of its colour
+    times 255 (channel last, which SB3 transposes for its CNN).
+
     The task is a :class:`ColorChoiceTask`: the goal cells (distinct, never walling a free cell or
     a goal in, see :func:`placement_is_open`) and the good goal, both uniform. The test split holds
     out a fixed ``test_fraction`` of the goal placements (by a hash of the set of goal cells,
@@ -129,11 +136,15 @@ class ColorChoice(TaskEnv[Any, np.int64]):
     :param split: ``"train"`` or ``"test"``.
     :param resample_task: draw a new task at every reset (True) or keep it (False).
     :param render_mode: None or ``"rgb_array"`` (a top-down view of the room).
+    :param image_scale: None for the float view, or pixels per view cell of a ``uint8`` image (>= 1;
+        8 or more for a ``Cnn*`` policy).
 
     >>> env = ColorChoice()
     >>> obs, info = env.reset(seed=0)
     >>> obs.shape
     (5, 5, 3)
+    >>> ColorChoice(image_scale=8).reset(seed=0)[0].shape
+    (40, 40, 3)
     >>> env.task.good in range(3)
     True
     """
@@ -155,8 +166,10 @@ class ColorChoice(TaskEnv[Any, np.int64]):
         split: str = "train",
         resample_task: bool = True,
         render_mode: str | None = None,
+        image_scale: int | None = None,
     ) -> None:
         super().__init__(split=split, resample_task=resample_task, render_mode=render_mode)
+        self.image_scale = check_image_scale(image_scale)
         if not 2 <= n_goals <= len(GOAL_COLOURS):
             raise ValueError(f"n_goals must be in [2, {len(GOAL_COLOURS)}] (one distinct colour each), got {n_goals}")
         if room_size < 3 or room_size * room_size < 2 * n_goals + 1:
@@ -180,6 +193,8 @@ class ColorChoice(TaskEnv[Any, np.int64]):
         self.position_signals = bool(position_signals)
 
         view_space = spaces.Box(0.0, 1.0, (self.view_depth, self.view_width, 3), dtype=np.float32)
+        if self.image_scale is not None:
+            view_space = scaled_image_space(view_space, self.image_scale, _IMAGE_AXES)
         self.observation_space: spaces.Space[Any] = (
             add_position_signals(view_space, (self.room_size, self.room_size)) if self.position_signals else view_space
         )
@@ -250,7 +265,8 @@ class ColorChoice(TaskEnv[Any, np.int64]):
     # ------------------------------------------------------------------- API
 
     def _observation(self) -> Any:
-        view = self._views[self._heading, self._row, self._col].copy()
+        view = self._views[self._heading, self._row, self._col]
+        view = view.copy() if self.image_scale is None else scale_image(view, self.image_scale, _IMAGE_AXES)
         if not self.position_signals:
             return view
         return {

@@ -25,6 +25,7 @@ from gymnasium import spaces
 from sb3_memory.envs import grid
 from sb3_memory.envs.base import HEADING_STEPS, TaskEnv, add_position_signals, in_test_split, position_signals
 from sb3_memory.envs.grid import EGO_STILL, grid_step, heading_arrow, turn_move_distances
+from sb3_memory.envs.images import check_image_scale, scale_image, scaled_image_space
 
 FORWARD, TURN_LEFT, TURN_RIGHT = grid.FORWARD, grid.TURN_LEFT, grid.TURN_RIGHT  # the actions
 
@@ -32,6 +33,7 @@ FORWARD, TURN_LEFT, TURN_RIGHT = grid.FORWARD, grid.TURN_LEFT, grid.TURN_RIGHT  
 OUTSIDE, FREE, WALL, OBJECT, COLLECTED = 0, 1, 2, 3, 4
 N_CHANNELS = 4  # free, wall, object, collected object
 _ONE_HOT = np.eye(5, dtype=np.float32)[1:]  # [channel, type]: column `type` is that type's pixel
+_IMAGE_AXES = (1, 2)  # the height (depth) and width axes of the view (channel first)
 
 
 @dataclass(frozen=True)
@@ -112,7 +114,10 @@ class MetaFetch(TaskEnv[Any, np.int64]):
     occludes: the grid is empty but for its border); depth 0 is the cell in front of the agent,
     width runs from its left to its right. With ``position_signals=True`` a Dict: ``"observation"``
     plus ``"position"``, ``"heading"``, ``"ego_motion"`` (positions in the ``size + 2`` bordered
-    grid; see :mod:`sb3_memory.envs.base`).
+    grid; see :mod:`sb3_memory.envs.base`). With ``image_scale=k`` the view is an SB3 image, large
+    enough for the ``Cnn*`` policies from ``k = 12`` on (4 x 180 x 36 pixels with the default beam;
+    :mod:`sb3_memory.envs.images`): ``Box(0, 255, (4, k view_length, k view_width), uint8)``, each
+    cell ``k x k`` pixels of 0 or 255 (channel first).
 
     **Actions** ``Discrete(3)``: 0 forward (into the wall: no change), 1 turn left, 2 turn right.
 
@@ -140,11 +145,15 @@ class MetaFetch(TaskEnv[Any, np.int64]):
     :param render_mode: None or ``"rgb_array"``.
     :param split: ``"train"`` or ``"test"``.
     :param resample_task: draw a new task at every reset.
+    :param image_scale: None for the float view, or pixels per beam cell of a ``uint8`` image
+        (>= 1; 12 or more for a ``Cnn*`` policy with the default 3-cell-wide beam).
 
     >>> env = MetaFetch()
     >>> obs, info = env.reset(seed=0)
     >>> obs.shape, len(env.task.cells)
     ((4, 15, 3), 4)
+    >>> MetaFetch(image_scale=12).reset(seed=0)[0].shape
+    (4, 180, 36)
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 8}  # noqa: RUF012
@@ -162,8 +171,10 @@ class MetaFetch(TaskEnv[Any, np.int64]):
         render_mode: str | None = None,
         split: str = "train",
         resample_task: bool = True,
+        image_scale: int | None = None,
     ) -> None:
         super().__init__(split=split, resample_task=resample_task, render_mode=render_mode)
+        self.image_scale = check_image_scale(image_scale)
         if size < 3:
             raise ValueError(f"size must be at least 3, got {size}")
         if not 1 <= n_objects < size * size:
@@ -197,6 +208,8 @@ class MetaFetch(TaskEnv[Any, np.int64]):
 
         self.action_space = spaces.Discrete(3)
         view_space = spaces.Box(0.0, 1.0, (N_CHANNELS, self.view_length, self.view_width), dtype=np.float32)
+        if self.image_scale is not None:
+            view_space = scaled_image_space(view_space, self.image_scale, _IMAGE_AXES)
         self.observation_space = add_position_signals(view_space, (world, world)) if self.position_signals else view_space
 
         self._row, self._col, self._heading = 1, 1, 0
@@ -233,6 +246,8 @@ class MetaFetch(TaskEnv[Any, np.int64]):
     def _observation(self, ego_motion: np.ndarray) -> Any:
         types = self._types[self._view[self._row, self._col, self._heading]]
         view = _ONE_HOT[:, types].reshape(N_CHANNELS, self.view_length, self.view_width)
+        if self.image_scale is not None:
+            view = scale_image(view, self.image_scale, _IMAGE_AXES)
         if not self.position_signals:
             return view
         return {"observation": view, **position_signals(np.array([self._row, self._col]), self._heading, ego_motion.copy())}
