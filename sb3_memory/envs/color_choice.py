@@ -192,7 +192,7 @@ class ColorChoice(TaskEnv[Any, np.int64]):
         self.test_fraction = float(test_fraction)
         self.position_signals = bool(position_signals)
 
-        view_space = spaces.Box(0.0, 1.0, (self.view_depth, self.view_width, 3), dtype=np.float32)
+        view_space: spaces.Box = spaces.Box(0.0, 1.0, (self.view_depth, self.view_width, 3), dtype=np.float32)
         if self.image_scale is not None:
             view_space = scaled_image_space(view_space, self.image_scale, _IMAGE_AXES)
         self.observation_space: spaces.Space[Any] = (

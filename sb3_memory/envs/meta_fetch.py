@@ -207,7 +207,7 @@ class MetaFetch(TaskEnv[Any, np.int64]):
         self._object_index = np.zeros(self.n_objects, dtype=np.intp)  # flat index of each object (by rank) in _types
 
         self.action_space = spaces.Discrete(3)
-        view_space = spaces.Box(0.0, 1.0, (N_CHANNELS, self.view_length, self.view_width), dtype=np.float32)
+        view_space: spaces.Box = spaces.Box(0.0, 1.0, (N_CHANNELS, self.view_length, self.view_width), dtype=np.float32)
         if self.image_scale is not None:
             view_space = scaled_image_space(view_space, self.image_scale, _IMAGE_AXES)
         self.observation_space = add_position_signals(view_space, (world, world)) if self.position_signals else view_space
