@@ -7,6 +7,7 @@ import contextlib
 import csv
 import io
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -189,8 +190,6 @@ def test_errors_say_what_to_change(tmp_path: Path, capsys: pytest.CaptureFixture
     assert code == 2 and "Did you mean sb3_memory/CueRecall-v0" in error
     code, _, error = run(capsys, *train, "--env", "sb3_memory/CueRecall-v0", "--policy", "MlpFooPolicy")
     assert code == 2 and all(name in error for name in MemoryPPO.policy_aliases)
-    code, _, error = run(capsys, *train, "--env", "CartPole-v1", "--meta-trials", "2")
-    assert code == 2 and "sb3_memory/MontyHall-v0" in error and "drop --meta-trials" in error
     bad = tmp_path / "bad.yml"
     bad.write_text("n_step: 64\n")
     code, _, error = run(capsys, *train, "--env", "sb3_memory/CueRecall-v0", "--hparams", str(bad))
@@ -367,3 +366,27 @@ def test_python_m_sb3_memory_help() -> None:
     assert result.returncode == 0
     assert all(command in result.stdout for command in ("train", "evaluate", "bench", "regenerate"))
     assert "sb3-memory train --env sb3_memory/CueRecall-v0" in result.stdout
+
+
+def test_meta_trials_on_a_plain_gymnasium_env_hold_the_reset_seed(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # No task family: each meta-episode's trials reset CartPole with one seed (SeedTasks), held-out seeds for --test-split.
+    out = tmp_path / "cartpole_meta"
+    argv = [
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--meta-trials",
+        "2",
+        "--policy",
+        "MlpGruPolicy",
+        "--timesteps",
+        "256",
+        "--out",
+        str(out),
+    ]
+    code, printed, _ = run(capsys, *argv, *QUIET)
+    assert code == 0 and "Held-out tasks: sb3-memory evaluate" in printed
+    assert yaml.safe_load((out / "config.yml").read_text())["hparams"]["policy"] == "MultiInputGruPolicy"
+    code, printed, _ = run(capsys, "evaluate", str(out / "model.zip"), "--test-split", "--episodes", "4")
+    assert code == 0 and "test split" in printed and "over 4 meta-episodes" in printed
+    assert re.search(r"^\s+2\s+[-\d.]+\s+n/a$", printed, re.MULTILINE), "a row for the second trial"

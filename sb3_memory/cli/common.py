@@ -24,7 +24,7 @@ from sb3_memory.envs import ENV_IDS
 from sb3_memory.envs.base import TaskEnv
 from sb3_memory.hyperparams import HIGHWAY_PREFIXES, policy_class
 from sb3_memory.ppo import MemoryPPO
-from sb3_memory.tasks import HighwayTasks, MetaWorldTasks, TaskDistribution, TaskEnvTasks
+from sb3_memory.tasks import HighwayTasks, MetaWorldTasks, SeedTasks, TaskDistribution, TaskEnvTasks
 from sb3_memory.wrappers.meta_episode import MetaEpisode
 
 EVAL_SEED_OFFSET = 10_000  # evaluation episodes use seeds that training never drew
@@ -67,6 +67,10 @@ class EnvSource:
             if self.kind == "sb3_memory" and split != "train":
                 kwargs["split"] = split
             try:
+                if self.kind == "highway":  # wrapped so that info["is_success"] says whether it crashed
+                    highway = self.tasks(split)
+                    assert highway is not None
+                    return highway.make_env(**kwargs)
                 return gym.make(self.env_id, **kwargs)
             except TypeError as error:  # an option the constructor does not have
                 raise UsageError(
@@ -86,6 +90,11 @@ class EnvSource:
                 self._tasks[split] = self._build_tasks(split)
         return self._tasks[split]
 
+    def meta_tasks(self, split: str = "train") -> TaskDistribution[Any]:
+        """The tasks of a meta-episode: the env's own, or for an env without a task family its reset
+        seed (:class:`~sb3_memory.tasks.SeedTasks`), so that every trial plays the same episode start."""
+        return self.tasks(split) or SeedTasks(split)
+
     def _build_tasks(self, split: str) -> TaskDistribution[Any] | None:
         if self.kind == "metaworld":
             name = self.env_id.removeprefix("metaworld/")
@@ -104,28 +113,23 @@ class EnvSource:
         if split == "test" and not self.has_test_split(bool(meta_trials)):
             raise UsageError(
                 f"{self.env_id} has no held-out test split{'' if meta_trials else ' outside meta-episodes'}: only "
-                f"envs with hidden tasks have one ({', '.join(task_env_ids())}; Meta-World and highway-env under "
-                "--meta-trials); drop --test-split"
+                f"envs with hidden tasks have one ({', '.join(task_env_ids())}), and every env under --meta-trials "
+                "(held-out tasks, or held-out reset seeds); drop --test-split or add --meta-trials K"
             )
         if not meta_trials:
             return lambda: self.make(split)
-        tasks = self.tasks(split)
-        if tasks is None:
-            raise UsageError(
-                f"--meta-trials needs an env with a hidden task that a meta-episode holds fixed across trials; "
-                f"{self.env_id} has none. Use one of {', '.join(task_env_ids())}, metaworld/<env> or a highway-env id, "
-                "or drop --meta-trials (--meta-trials 0 turns off the meta-episodes of a hyperparameter file)"
-            )
+        tasks = self.meta_tasks(split)
         return lambda: MetaEpisode(self.make(split), tasks, meta_trials, n_exploit=n_exploit)
 
     def has_test_split(self, meta: bool = False) -> bool:
-        """Whether the env has a held-out split: a TaskEnv; in meta-episodes also Meta-World and highway-env.
+        """Whether the env has a held-out split: a TaskEnv; in meta-episodes every env (an env without
+        a task family has held-out reset seeds, :class:`~sb3_memory.tasks.SeedTasks`).
 
         :param meta: for meta-episodes (where the task distribution holds the split).
         """
-        if self.kind == "sb3_memory":
+        if self.kind == "sb3_memory" and not meta:
             return self.tasks("train") is not None
-        return meta and self.kind in ("metaworld", "highway")
+        return meta
 
     def _extra_needed(self) -> contextlib.AbstractContextManager[None]:
         return _extra_needed(self.env_id, self.extra)

@@ -105,8 +105,7 @@ def evaluate_model(
     """
     env_fn = source.env_fn(meta_trials, n_exploit, split)  # checks the split and the meta-episode options
     if meta_trials:
-        tasks = source.tasks(split)
-        assert tasks is not None  # env_fn raised otherwise
+        tasks = source.meta_tasks(split)
         flatten = isinstance(model.observation_space, spaces.Box)
         try:
             result = evaluate_meta(
