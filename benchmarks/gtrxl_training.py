@@ -19,20 +19,16 @@ Run (from the repository root)::
 
 from __future__ import annotations
 
-import argparse
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-import torch as th
-from common import append_record, machine, new_results_file, source, utc_now, versions
+from common import run_alternating, timing_budget, timing_parser
 
 TABLE = "gtrxl"
-DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "raw" / TABLE
 DEFAULT_ENVS = ("CartPole-v1", "sb3_memory/CueRecall-v0")
 ALGOS = ("MemoryPPO-LSTM", "MemoryPPO-GRU", "MemoryPPO-GTrXL")
-TORCH_THREADS = 1
 SETTING: dict[str, Any] = dict(n_envs=8, n_steps=128, batch_size=128, n_epochs=10, hidden_size=128, device="cpu")
 GTRXL_KWARGS: dict[str, Any] = dict(d_model=128, n_layers=2, n_heads=4, head_dim=32, mlp_dim=256, mem_len=64)
 
@@ -58,15 +54,14 @@ def _make_model(algo: str, env_id: str, seed: int) -> Any:
     return MemoryPPO(policy, env, policy_kwargs=dict(lstm_hidden_size=SETTING["hidden_size"]), **common)
 
 
-def measure(algo: str, env_id: str, timesteps: int, seed: int) -> float:
-    """Seconds of ``model.learn(timesteps)``."""
-    th.set_num_threads(TORCH_THREADS)
+def measure(algo: str, env_id: str, timesteps: int, seed: int) -> dict[str, Any]:
+    """fps of ``model.learn(timesteps)`` (a :data:`common.Measure`)."""
     model = _make_model(algo, env_id, seed)
     start = time.perf_counter()
     model.learn(total_timesteps=timesteps)
     seconds = time.perf_counter() - start
     model.get_env().close()
-    return seconds
+    return {"seconds": seconds, "fps": timesteps / seconds}
 
 
 def run(
@@ -78,7 +73,7 @@ def run(
     algos: Sequence[str] = ALGOS,
     log: Callable[[str], None] = print,
 ) -> Path:
-    """Run every measurement, alternating the algorithms; append each record as it is measured.
+    """Run every measurement, alternating the algorithms (:func:`common.run_alternating`).
 
     :param reps: repetitions; repetition ``r`` uses seed ``seed + r``.
     :param timesteps: env steps per measurement.
@@ -92,50 +87,27 @@ def run(
     unknown = sorted(set(algos) - set(ALGOS))
     if unknown:
         raise ValueError(f"unknown algorithms {unknown}; choose from {list(ALGOS)}")
-    path = new_results_file(out)
-    started_at = utc_now()
-    with path.open("a", encoding="utf-8") as file:
-        for rep in range(reps):
-            for env_id in envs:
-                for algo in algos:
-                    seconds = measure(algo, env_id, timesteps, seed + rep)
-                    record = {
-                        "table": TABLE,
-                        "kind": "training",
-                        "env_id": env_id,
-                        "algo": algo,
-                        "rep": rep,
-                        "seed": seed + rep,
-                        "timesteps": timesteps,
-                        "seconds": seconds,
-                        "fps": timesteps / seconds,
-                        "config": {**SETTING, "seq_len": min(64, SETTING["n_steps"]), "gtrxl": GTRXL_KWARGS},
-                        "versions": versions(),
-                        "machine": machine(),
-                        "source": source(),
-                        "torch_threads": th.get_num_threads(),
-                        "started_at": started_at,
-                    }
-                    append_record(file, record)
-                    log(f"rep {rep} {env_id:<24} {algo:<16} {timesteps} steps in {seconds:6.2f} s = {record['fps']:7.1f} fps")
-    log(f"wrote {path}")
-    return path
+    config = {**SETTING, "seq_len": min(64, SETTING["n_steps"]), "gtrxl": GTRXL_KWARGS}
+    return run_alternating(
+        measure,
+        table=TABLE,
+        kind="training",
+        algos=algos,
+        envs=envs,
+        reps=reps,
+        timesteps=timesteps,
+        out=out,
+        config=lambda _: config,
+        seed=seed,
+        log=log,
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--reps", type=int, default=3, help="repetitions (default 3)")
-    parser.add_argument("--timesteps", type=int, default=2048, help="env steps per measurement (default 2048)")
-    parser.add_argument("--quick", action="store_true", help="1 repetition of 1024 steps")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the first repetition")
-    parser.add_argument("--envs", nargs="+", default=list(DEFAULT_ENVS), help="env ids")
-    parser.add_argument("--algos", nargs="+", default=list(ALGOS), help=f"algorithms, from {list(ALGOS)}")
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="raw results folder")
+    parser = timing_parser(__doc__, table=TABLE, algos=ALGOS, timesteps=2048, quick=(1, 1024), envs=DEFAULT_ENVS)
     args = parser.parse_args(argv)
-    if args.quick:
-        run(1, 1024, args.out, args.seed, args.envs, args.algos)
-    else:
-        run(args.reps, args.timesteps, args.out, args.seed, args.envs, args.algos)
+    reps, timesteps = timing_budget(args)
+    run(reps, timesteps, args.out, args.seed, args.envs, args.algos)
 
 
 if __name__ == "__main__":

@@ -12,6 +12,11 @@ Measures, with identical hyperparameters and in one process, the frames per seco
   (``n_epochs * n_steps * n_envs / batch_size`` minibatches of chunks ``[seq_len, batch_size /
   seq_len, obs_dim]``), once per rollout of the budget. Roughly the fastest MemoryPPO
   could train (it also collects rollouts, steps an optimizer, and its chunks hold episode starts).
+- ``predict-LSTM`` / ``predict-GRU`` / ``predict-GTrXL``: not a training run but the acting hot path
+  (:mod:`predict_latency`): seconds per call of ``model.predict`` on the ``n_envs`` envs against the
+  policy's share of a rollout step (``policy(obs, states, episode_starts)`` as ``collect_rollouts``
+  calls it), measured in the same process, blocks taking turns; the table shows their ratio
+  (target <= 1.1). The GTrXL is that of ``gtrxl_training.py``.
 
 Setting: 8 envs in a ``DummyVecEnv``, ``n_steps=128``, ``batch_size=128``, ``n_epochs=10``,
 recurrent size 256 with a critic memory of its own (sb3-contrib's defaults), MemoryPPO's default
@@ -27,6 +32,7 @@ Run (from the repository root)::
 
     python benchmarks/ppo_throughput.py            # default: 3 repetitions of 2048 steps, ~2-3 min
     python benchmarks/ppo_throughput.py --quick    # smoke test: 1 repetition of 1024 steps
+    python benchmarks/ppo_throughput.py --algos predict-LSTM predict-GRU predict-GTrXL   # predict only, ~1 min
     python benchmarks/regenerate.py                # rebuild benchmarks/results/ppo_throughput.md
 
 Options: ``--reps N``, ``--timesteps N``, ``--seed N``, ``--envs ID [ID ...]``, ``--algos NAME
@@ -35,7 +41,6 @@ Options: ``--reps N``, ``--timesteps N``, ``--seed N``, ``--envs ID [ID ...]``, 
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 import time
@@ -44,13 +49,22 @@ from pathlib import Path
 from typing import Any
 
 import torch as th
-from common import append_record, machine, new_results_file, source, utc_now, versions
+from common import run_alternating, timing_budget, timing_parser
+from gtrxl_training import GTRXL_KWARGS
 
 TABLE = "ppo_throughput"
 DEFAULT_ENVS = ("CartPole-v1", "sb3_memory/CueRecall-v0")
-ALGOS = ("PPO-MlpPolicy", "RecurrentPPO-LSTM", "MemoryPPO-LSTM", "MemoryPPO-GRU", "ceiling-LSTM", "ceiling-GRU")
-DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "raw" / TABLE
-TORCH_THREADS = 1
+ALGOS = (
+    "PPO-MlpPolicy",
+    "RecurrentPPO-LSTM",
+    "MemoryPPO-LSTM",
+    "MemoryPPO-GRU",
+    "ceiling-LSTM",
+    "ceiling-GRU",
+    "predict-LSTM",
+    "predict-GRU",
+    "predict-GTrXL",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,12 +152,14 @@ def _obs_dim(env_id: str) -> int:
         env.close()
 
 
-def _time_ceiling(memory_name: str, env_id: str, setting: Setting, timesteps: int, seed: int) -> float:
-    """Seconds the bare actor and critic memories take for the training passes of ``timesteps``.
+def _time_ceiling(memory_name: str, env_id: str, setting: Setting, timesteps: int, seed: int) -> tuple[float, int]:
+    """Seconds the bare actor and critic memories take for the training passes of ``timesteps``, and those passes.
 
     Chunks shaped as in a MemoryPPO minibatch; forward and backward only (no optimizer step: it is
     not the memory's cost), ``return_state=False``, and no episode start inside the chunks (the
     memory's fastest path).
+
+    :return: ``(seconds, minibatches)``: one minibatch per gradient step of MemoryPPO's training.
     """
     from sb3_memory.memory import GRUMemory, LSTMMemory
 
@@ -156,60 +172,62 @@ def _time_ceiling(memory_name: str, env_id: str, setting: Setting, timesteps: in
     x = th.randn(seq_len, n_chunks, input_dim)
     episode_starts = th.zeros(seq_len, n_chunks)
     states = [module.initial_state(n_chunks) for module in modules]
-    n_rollouts = max(1, timesteps // setting.rollout_size)
+    minibatches = timesteps // setting.rollout_size * setting.minibatches_per_rollout
     parameters = [p for module in modules for p in module.parameters()]
 
     start = time.perf_counter()
-    for _ in range(n_rollouts * setting.minibatches_per_rollout):
+    for _ in range(minibatches):
         # Gradients freed like optimizer.zero_grad() does in PPO, so backward allocates them alike.
         for parameter in parameters:
             parameter.grad = None
         outputs = [module(x, state, episode_starts, return_state=False)[0] for module, state in zip(modules, states, strict=True)]
         th.stack([output.sum() for output in outputs]).sum().backward()
-    return time.perf_counter() - start
+    return time.perf_counter() - start, minibatches
 
 
-def measure(algo: str, env_id: str, setting: Setting, timesteps: int, seed: int) -> dict[str, Any]:
-    """Time one measurement of ``algo`` on ``env_id``.
+def _time_learn(algo: str, env_id: str, setting: Setting, timesteps: int, seed: int) -> float:
+    """Seconds of ``model.learn(timesteps)`` (construction not timed)."""
+    model = _make_model(algo, env_id, setting, seed)
+    start = time.perf_counter()
+    model.learn(total_timesteps=timesteps)
+    seconds = time.perf_counter() - start
+    model.get_env().close()
+    if model.num_timesteps != timesteps:  # learn() runs whole rollouts; fps must count the steps taken
+        raise RuntimeError(f"{algo} trained {model.num_timesteps} env steps for a budget of {timesteps}")
+    return seconds
+
+
+def measure(algo: str, env_id: str, timesteps: int, seed: int, setting: Setting | None = None) -> dict[str, Any]:
+    """Time one measurement of ``algo`` on ``env_id`` (a :data:`common.Measure`).
 
     :param algo: one of :data:`ALGOS`.
     :param env_id: a registered gymnasium id.
-    :param setting: the shared hyperparameters.
-    :param timesteps: env steps of the budget (``total_timesteps`` of ``learn``).
+    :param timesteps: env steps of the budget (``total_timesteps`` of ``learn``), a multiple of
+        the rollout size ``n_steps * n_envs``; for ``predict-*``, ``timesteps / n_envs`` steps of each call.
     :param seed: seed of the env and the model.
-    :return: ``{"seconds": ..., "fps": ...}``; for the learners only ``learn`` is timed.
+    :param setting: the shared hyperparameters (default :class:`Setting`).
+    :return: learners: ``{"seconds", "fps"}``, only ``learn`` timed; ceilings: also the
+        ``minibatches`` of forward and backward passes; ``predict-*``: those of
+        :func:`predict_latency.measure_predict`.
+    :raises ValueError: ``timesteps`` is not a whole number of rollouts.
     """
-    th.set_num_threads(TORCH_THREADS)
+    setting = setting or Setting()
+    if timesteps <= 0 or timesteps % setting.rollout_size:
+        raise ValueError(
+            f"timesteps must be a positive multiple of the rollout size n_steps * n_envs = {setting.rollout_size}, "
+            f"got {timesteps}: learn() would train whole rollouts, more steps than the budget says"
+        )
+    if algo.startswith("predict-"):
+        from predict_latency import measure_predict
+
+        return measure_predict(algo.removeprefix("predict-"), env_id, setting, timesteps // setting.n_envs, seed)
     if algo.startswith("ceiling-"):
-        seconds = _time_ceiling(algo.removeprefix("ceiling-"), env_id, setting, timesteps, seed)
-    else:
-        model = _make_model(algo, env_id, setting, seed)
-        start = time.perf_counter()
-        model.learn(total_timesteps=timesteps)
-        seconds = time.perf_counter() - start
-        model.get_env().close()
+        seconds, minibatches = _time_ceiling(algo.removeprefix("ceiling-"), env_id, setting, timesteps, seed)
+        return {"seconds": seconds, "fps": timesteps / seconds, "minibatches": minibatches}
+    if algo not in ALGOS:
+        raise ValueError(f"unknown algorithm {algo!r}; choose from {list(ALGOS)}")
+    seconds = _time_learn(algo, env_id, setting, timesteps, seed)
     return {"seconds": seconds, "fps": timesteps / seconds}
-
-
-def make_record(algo: str, env_id: str, setting: Setting, timesteps: int, seed: int, rep: int, started_at: str) -> dict[str, Any]:
-    """Measure once and return the raw record (one JSON line of the results)."""
-    result = measure(algo, env_id, setting, timesteps, seed)
-    return {
-        "table": TABLE,
-        "env_id": env_id,
-        "algo": algo,
-        "rep": rep,
-        "seed": seed,
-        "timesteps": timesteps,
-        "seconds": result["seconds"],
-        "fps": result["fps"],
-        "config": {**setting.as_config(), "total_timesteps": timesteps},
-        "versions": versions(),
-        "machine": machine(),
-        "source": source(),
-        "torch_threads": th.get_num_threads(),
-        "started_at": started_at,
-    }
 
 
 def run(
@@ -222,7 +240,7 @@ def run(
     setting: Setting | None = None,
     log: Callable[[str], None] = print,
 ) -> Path:
-    """Run every measurement, alternating the algorithms, appending each record as it is measured.
+    """Run every measurement, alternating the algorithms (:func:`common.run_alternating`).
 
     :param reps: repetitions; repetition ``r`` uses seed ``seed + r`` for every algorithm.
     :param timesteps: env steps per measurement.
@@ -238,38 +256,23 @@ def run(
     unknown = sorted(set(algos) - set(ALGOS))
     if unknown:
         raise ValueError(f"unknown algorithms {unknown}; choose from {list(ALGOS)}")
-    path = new_results_file(out)
-    started_at = utc_now()
-    total = reps * len(envs) * len(algos)
-    done = 0
-    wall_start = time.perf_counter()
-    with path.open("a", encoding="utf-8") as file:
-        for rep in range(reps):
-            for env_id in envs:
-                for algo in algos:
-                    record = make_record(algo, env_id, setting, timesteps, seed + rep, rep, started_at)
-                    append_record(file, record)
-                    done += 1
-                    log(
-                        f"[{done}/{total}] rep {rep} {env_id:<24} {algo:<18} {timesteps} steps in "
-                        f"{record['seconds']:7.2f} s = {record['fps']:8.1f} fps"
-                    )
-    log(f"wrote {path} ({done} measurements, {time.perf_counter() - wall_start:.0f} s)")
-    return path
+
+    def config(algo: str) -> dict[str, Any]:
+        extra = {"gtrxl": GTRXL_KWARGS} if algo == "predict-GTrXL" else {}
+        return {**setting.as_config(), "total_timesteps": timesteps, **extra}
+
+    def timed(algo: str, env_id: str, budget: int, run_seed: int) -> dict[str, Any]:
+        return measure(algo, env_id, budget, run_seed, setting)
+
+    return run_alternating(
+        timed, table=TABLE, algos=algos, envs=envs, reps=reps, timesteps=timesteps, out=out, config=config, seed=seed, log=log
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--reps", type=int, default=3, help="repetitions of every measurement (default 3)")
-    parser.add_argument("--timesteps", type=int, default=2048, help="env steps per measurement (default 2048)")
-    parser.add_argument("--quick", action="store_true", help="smoke test: 1 repetition of 1024 steps")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the first repetition")
-    parser.add_argument("--envs", nargs="+", default=list(DEFAULT_ENVS), help="env ids")
-    parser.add_argument("--algos", nargs="+", default=list(ALGOS), choices=ALGOS, help="algorithms to measure")
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"raw results folder (default {DEFAULT_OUT})")
+    parser = timing_parser(__doc__, table=TABLE, algos=ALGOS, timesteps=2048, quick=(1, 1024), envs=DEFAULT_ENVS)
     args = parser.parse_args(argv)
-    reps, timesteps = (1, 1024) if args.quick else (args.reps, args.timesteps)
-    th.set_num_threads(TORCH_THREADS)
+    reps, timesteps = timing_budget(args)
     run(reps, timesteps, args.out, seed=args.seed, envs=args.envs, algos=args.algos)
 
 

@@ -23,7 +23,9 @@ from result_tables import README_EXCERPT, write_text
 from result_tables.env_speed import build_env_speed
 from result_tables.gtrxl import build_gtrxl
 from result_tables.gtrxl_sample_efficiency import build_gtrxl_sample_efficiency
-from result_tables.neural_map import build_neural_map_doom, build_neural_map_goal_search, build_neural_map_speed
+from result_tables.neural_map_doom import build_neural_map_doom
+from result_tables.neural_map_goal_search import build_neural_map_goal_search
+from result_tables.neural_map_speed import build_neural_map_speed
 from result_tables.ppo_throughput import build_ppo_throughput
 from result_tables.rl2_metaworld import build_rl2_metaworld
 

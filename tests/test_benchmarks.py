@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from benchmark_scripts import load_benchmark
 
 FIXTURE = Path(__file__).resolve().parent / "fixtures" / "ppo_throughput"
 
+#: What every record of the throughput runner holds besides the metrics of its measurement.
 RECORD_FIELDS = {
     "table",
     "env_id",
@@ -19,8 +21,6 @@ RECORD_FIELDS = {
     "rep",
     "seed",
     "timesteps",
-    "seconds",
-    "fps",
     "config",
     "versions",
     "machine",
@@ -61,16 +61,67 @@ def test_ratios_are_paired_within_a_repetition(tmp_path: Path) -> None:
     assert "ratio,CartPole-v1,MemoryPPO-LSTM / RecurrentPPO-LSTM,2,5,2,8,>= 8,no" in rows
 
 
-@pytest.mark.parametrize("algo", ["MemoryPPO-GRU", "ceiling-GRU"])
-def test_throughput_measurement_runs(algo: str) -> None:
+def test_throughput_is_measured_on_whole_rollouts_only() -> None:
+    """learn() trains whole rollouts: a budget that is not a multiple would make fps divide by fewer steps than were taken."""
+    setting = ppo_throughput.Setting(n_steps=32)  # rollouts of 32 x 8 = 256 steps
+    with pytest.raises(ValueError, match="multiple of the rollout size n_steps \\* n_envs = 256, got 300"):
+        ppo_throughput.measure("MemoryPPO-GRU", "sb3_memory/CueRecall-v0", 300, 0, setting)
+    metrics = ppo_throughput.measure("MemoryPPO-GRU", "sb3_memory/CueRecall-v0", 256, 0, setting)
+    assert set(metrics) == {"seconds", "fps"} and metrics["seconds"] > 0
+
+
+def test_the_ceiling_runs_the_minibatches_memory_ppo_trains() -> None:
+    """The ceiling is MemoryPPO's training passes without the rest: as many minibatches as MemoryPPO's optimizer steps."""
+    setting, budget = ppo_throughput.Setting(n_steps=32, n_epochs=3), 512  # two rollouts
+    model = ppo_throughput._make_model("MemoryPPO-GRU", "sb3_memory/CueRecall-v0", setting, seed=0)
+    optimizer_steps = 0
+    step = model.policy.optimizer.step
+
+    def counted_step(*args: Any, **kwargs: Any) -> Any:
+        nonlocal optimizer_steps
+        optimizer_steps += 1
+        return step(*args, **kwargs)
+
+    model.policy.optimizer.step = counted_step  # type: ignore[method-assign]
+    model.learn(budget)
+    ceiling = ppo_throughput.measure("ceiling-GRU", "sb3_memory/CueRecall-v0", budget, 0, setting)
+    assert ceiling["minibatches"] == optimizer_steps == 2 * 3 * 2  # rollouts x epochs x minibatches of 128 in 256
+
+
+def test_predict_is_measured_against_the_rollout_step_in_one_process() -> None:
     setting = ppo_throughput.Setting(n_steps=32)
-    record = ppo_throughput.make_record(algo, "sb3_memory/CueRecall-v0", setting, 256, seed=0, rep=0, started_at="now")
-    assert set(record) == RECORD_FIELDS
-    assert record["fps"] > 0 and record["seconds"] > 0
-    assert record["fps"] == pytest.approx(256 / record["seconds"])
-    assert record["config"]["n_steps"] == 32 and record["config"]["seq_len"] == 32
-    assert record["torch_threads"] == 1
-    json.dumps(record)  # one JSON line
+    metrics = ppo_throughput.measure("predict-GTrXL", "CartPole-v1", 256, 0, setting)
+    assert metrics["steps"] == 256 // 8  # every env's step of the budget, once by each call
+    assert metrics["seconds_predict"] > 0 and metrics["seconds_rollout_policy"] > 0
+    assert metrics["ratio"] == pytest.approx(metrics["seconds_predict"] / metrics["seconds_rollout_policy"])
+
+
+def test_table_compares_predict_with_the_rollout_step(tmp_path: Path) -> None:
+    # predict at 1.0 and 1.2 times the rollout step of one GTrXL (mean 1.1: met) and 2.0 for the LSTM (not met).
+    common = {"env_id": "CartPole-v1", "timesteps": 256, "torch_threads": 1, "versions": {}, "machine": {}, "steps": 32}
+    config = {"n_envs": 8, "hidden_size": 256, "gtrxl": {"d_model": 8}}
+    ratios = [("predict-GTrXL", 1.0), ("predict-GTrXL", 1.2), ("predict-LSTM", 2.0)]
+    records = [
+        {
+            **common,
+            "algo": algo,
+            "rep": rep,
+            "config": config,
+            "ratio": ratio,
+            "seconds_predict": ratio,
+            "seconds_rollout_policy": 1.0,
+        }
+        for rep, (algo, ratio) in enumerate(ratios)
+    ]
+    folder = tmp_path / "raw" / "ppo_throughput"
+    folder.mkdir(parents=True)
+    (folder / "run.jsonl").write_text("".join(json.dumps(record) + "\n" for record in records))
+    regenerate.regenerate(tmp_path / "raw", tmp_path / "out", ["ppo_throughput"])
+    md = (tmp_path / "out" / "ppo_throughput.md").read_text()
+    assert "| `CartPole-v1` | LSTM | 1 | 2000.000 | 1000.000 | 2.000 | [2.000, 2.000] | <= 1.1 | no |" in md
+    assert "| `CartPole-v1` | GTrXL | 2 | 1100.000 | 1000.000 | 1.100 | [1.000, 1.200] | <= 1.1 | yes |" in md
+    csv = (tmp_path / "out" / "ppo_throughput.csv").read_text().splitlines()
+    assert "predict_ratio,CartPole-v1,GTrXL,2,1.1,1,1.2,<= 1.1,yes" in csv
 
 
 def test_run_appends_one_json_line_per_measurement(tmp_path: Path) -> None:
@@ -86,6 +137,9 @@ def test_run_appends_one_json_line_per_measurement(tmp_path: Path) -> None:
     )
     records = [json.loads(line) for line in path.read_text().splitlines()]
     assert [(r["algo"], r["rep"], r["seed"]) for r in records] == [("ceiling-LSTM", 0, 0), ("ceiling-LSTM", 1, 1)]
+    assert all(set(r) == RECORD_FIELDS | {"seconds", "fps", "minibatches"} for r in records)
+    assert records[0]["config"]["n_steps"] == 32 and records[0]["config"]["seq_len"] == 32
+    assert records[0]["torch_threads"] == 1
     assert path.suffix == ".jsonl" and len(lines) == 3  # a line per measurement, then the summary
 
 

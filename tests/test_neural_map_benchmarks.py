@@ -12,7 +12,7 @@ import pytest
 from benchmark_scripts import load_benchmark
 
 goal_search = load_benchmark("neural_map_goal_search")
-neural_map_tables = importlib.import_module("result_tables.neural_map")
+neural_map_tables = importlib.import_module("result_tables.neural_map_goal_search")
 TABLE = "neural_map_goal_search"
 
 
