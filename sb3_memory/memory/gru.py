@@ -23,6 +23,7 @@ of ``nn.GRU``, so weights can be copied from one (see :class:`GRUMemory`).
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Any
 
@@ -32,10 +33,12 @@ from torch.autograd.function import once_differentiable
 from torch.nn import functional as F
 
 from sb3_memory.memory.base import Memory, State
+from sb3_memory.memory.subsequences import SubsequenceLayout
 
 # Below this hidden size the backward loop folds ``dh * z`` into its matmul (one op fewer per step);
 # above it the 4H x H matmul costs more than the op it saves (measured on CPU, one thread).
 _FOLD_MAX_HIDDEN = 192
+_KERNELS = ("auto", "own", "torch")
 
 
 def _recurrence(
@@ -202,10 +205,20 @@ class GRUMemory(Memory):
     :param bias: whether the layers have the biases ``b_ih`` and ``b_hh``.
     :param dropout: probability of dropping each output of every layer but the last, in training
         mode (as in ``nn.GRU``).
+    :param kernel: ``"own"`` (the hand-written recurrence above), ``"torch"`` (torch's fused GRU,
+        cuDNN on CUDA; chunks with resets inside run as padded sub-sequences, as the LSTM's do) or
+        ``"auto"`` (default): ``"torch"`` on CUDA, where a per-step loop would cost a kernel launch
+        per op, ``"own"`` elsewhere.
     """
 
     def __init__(
-        self, input_dim: int, hidden_size: int = 256, num_layers: int = 1, bias: bool = True, dropout: float = 0.0
+        self,
+        input_dim: int,
+        hidden_size: int = 256,
+        num_layers: int = 1,
+        bias: bool = True,
+        dropout: float = 0.0,
+        kernel: str = "auto",
     ) -> None:
         super().__init__(input_dim)
         if int(hidden_size) < 1:
@@ -214,6 +227,9 @@ class GRUMemory(Memory):
             raise ValueError(f"num_layers must be a positive integer, got {num_layers!r}")
         if not 0.0 <= float(dropout) < 1.0:
             raise ValueError(f"dropout must be in [0, 1), got {dropout!r}")
+        if kernel not in _KERNELS:
+            raise ValueError(f"kernel must be one of {_KERNELS}, got {kernel!r}")
+        self.kernel = kernel
         self.hidden_size = int(hidden_size)
         self.num_layers = int(num_layers)
         self.bias = bool(bias)
@@ -251,7 +267,10 @@ class GRUMemory(Memory):
         return th.zeros(batch_size, self.num_layers, self.hidden_size, device=device)
 
     def extra_repr(self) -> str:
-        return f"{self.input_dim}, {self.hidden_size}, num_layers={self.num_layers}, bias={self.bias}, dropout={self.dropout}"
+        return (
+            f"{self.input_dim}, {self.hidden_size}, num_layers={self.num_layers}, bias={self.bias}, "
+            f"dropout={self.dropout}, kernel={self.kernel!r}"
+        )
 
     def _check_inputs(self, x: th.Tensor, state: State, episode_starts: th.Tensor) -> None:
         if x.dim() != 3 or x.shape[-1] != self.input_dim:
@@ -288,6 +307,8 @@ class GRUMemory(Memory):
         """
         self._check_inputs(x, state, episode_starts)
         assert isinstance(state, th.Tensor)
+        if self.kernel == "torch" or (self.kernel == "auto" and x.device.type == "cuda"):
+            return self._forward_torch(x, state, episode_starts.to(x.device), return_state)
         starts = episode_starts.to(x.device).bool()
         keep = (~starts).to(x.dtype).unsqueeze(-1)  # [T, B, 1]
         # One host sync for the chunk; steps without any reset skip the masking op.
@@ -316,3 +337,34 @@ class GRUMemory(Memory):
         if not return_state:
             return layer_input, None
         return layer_input, th.stack(finals, dim=1)
+
+    # --- torch's fused kernel ---------------------------------------------------------------------
+
+    def _run_torch(self, x: th.Tensor, h0: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """One call of torch's GRU from ``h0`` ``[B, L, H]``; returns ``[T, B, H]`` and ``[B, L, H]``."""
+        weights = [w for layer in range(self.num_layers) for w in self._layer_parameters(layer) if w is not None]
+        y, h_n = th.gru(
+            x, h0.transpose(0, 1).contiguous(), weights, self.bias, self.num_layers, self.dropout, self.training, False, False
+        )
+        return y, h_n.transpose(0, 1)
+
+    def _forward_torch(
+        self, x: th.Tensor, state: th.Tensor, episode_starts: th.Tensor, return_state: bool
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        if x.shape[0] == 1 or not bool(episode_starts[1:].any()):
+            # No reset after step 0 (always so when acting): one call over the chunk.
+            y, h_n = self._run_torch(x, self.reset_state(state, episode_starts[0]))
+            return y, h_n if return_state else None
+        if not return_state:
+            layout = SubsequenceLayout(episode_starts)
+            start = self.reset_state(state[layout.chunk_of_sub], layout.reset_sub)
+            y_padded, _ = self._run_torch(layout.pad(x), start)
+            return layout.unpad(y_padded), None
+        # The exact final state of every sequence: one call per segment between distinct reset times.
+        reset_times = th.nonzero(episode_starts[1:].any(dim=1)).squeeze(1) + 1
+        bounds = [0, *reset_times.tolist(), x.shape[0]]
+        outputs = []
+        for begin, end in itertools.pairwise(bounds):
+            y, state = self._run_torch(x[begin:end], self.reset_state(state, episode_starts[begin]))
+            outputs.append(y)
+        return th.cat(outputs), state

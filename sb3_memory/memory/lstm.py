@@ -9,6 +9,7 @@ import torch as th
 from torch import nn
 
 from sb3_memory.memory.base import Memory, State
+from sb3_memory.memory.subsequences import SubsequenceLayout
 
 # Options of nn.LSTM that would break the protocol: the layout is ours, and a bidirectional LSTM
 # would read the future of the chunk.
@@ -36,10 +37,11 @@ class LSTMMemory(Memory):
     protocol requires; ``nn.LSTM`` itself wants ``[num_layers, B, hidden_size]``).
 
     Training chunks may contain episode starts at any step. Instead of stepping through time, the
-    chunk is re-laid out into sub-sequences that each begin at a chunk start or an episode start,
-    padded to the longest one and run through ``nn.LSTM`` in one call, which keeps its fused CPU
-    kernel (packed sequences lose it: measured 3.5x slower). Padding sits at the end of a
-    sub-sequence, so it never changes a valid output.
+    chunk is re-laid out into sub-sequences that each begin at a chunk start or an episode start
+    (:class:`~sb3_memory.memory.subsequences.SubsequenceLayout`), padded to the longest one and run
+    through ``nn.LSTM`` in one call, which keeps its fused kernel (packed sequences lose it on CPU:
+    measured 3.5x slower). Grouping the sub-sequences by length into a few calls was measured
+    slower still (2x at ``[64, 2]``, ``H = 256``): a call costs by its length, not its width.
 
     :param input_dim: size ``D`` of the features.
     :param hidden_size: number of units ``H`` per layer.
@@ -123,26 +125,11 @@ class LSTMMemory(Memory):
 
         :param x: ``[T, B, D]``; :param episode_starts: ``[T, B]``.
         """
-        n_steps, batch = episode_starts.shape
-        starts = episode_starts.bool().t()  # [B, T], positions in batch-major order below
-        begins = starts.clone()
-        begins[:, 0] = True
-        flat_begins = begins.reshape(-1)
-        sub_id = th.cumsum(flat_begins.long(), 0) - 1  # sub-sequence of every (b, t)
-        begin_index = th.nonzero(flat_begins).squeeze(1)  # flat position where each sub-sequence begins
-        offset = th.arange(flat_begins.numel(), device=x.device) - begin_index[sub_id]
-        n_sub = begin_index.numel()
-        max_len = int(offset.max().item()) + 1
-
-        padded = x.new_zeros(max_len, n_sub, x.shape[-1])
-        padded[offset, sub_id] = x.transpose(0, 1).reshape(-1, x.shape[-1])
-        # A sub-sequence starts from the chunk's state unless it begins with an episode start.
-        chunk_of_sub = begin_index // n_steps
-        reset_sub = starts.reshape(-1)[begin_index]
+        layout = SubsequenceLayout(episode_starts)
         h, c = cast(tuple[th.Tensor, th.Tensor], state)
-        y_padded, _ = self._run(padded, self.reset_state((h[chunk_of_sub], c[chunk_of_sub]), reset_sub))
-        y = y_padded[offset, sub_id]  # [B * T, H]
-        return y.reshape(batch, n_steps, -1).transpose(0, 1)
+        start = self.reset_state(LSTMState(h[layout.chunk_of_sub], c[layout.chunk_of_sub]), layout.reset_sub)
+        y_padded, _ = self._run(layout.pad(x), start)
+        return layout.unpad(y_padded)
 
     def _forward_segments(self, x: th.Tensor, state: State, episode_starts: th.Tensor) -> tuple[th.Tensor, State]:
         """Outputs and exact final state, one call per segment between distinct reset times."""
