@@ -1,8 +1,13 @@
-"""Learning: on a task that needs memory, MemoryPPO reaches the optimum and feed-forward PPO cannot."""
+"""Learning: on a task that needs memory, MemoryPPO reaches the optimum and feed-forward PPO cannot.
+
+Each threshold holds at several seeds, not at one lucky one: the default run trains seed 0 of the
+fast tests, ``make test-slow`` the other seeds and the long Neural Map runs. Speed is measured in
+the benchmarks, not here.
+"""
 
 from __future__ import annotations
 
-import time
+import statistics
 
 import pytest
 import torch as th
@@ -17,29 +22,31 @@ from sb3_memory.envs import CueRecall
 ENV_KWARGS = dict(n_cues=2, delay=8)
 HYPERPARAMETERS = dict(n_steps=64, batch_size=256, n_epochs=4, learning_rate=1e-3, ent_coef=0.01, device="cpu")
 BUDGET = 40_000
+#: Seed 0 in the default run, the others with ``-m slow``.
+SEEDS = [0, pytest.param(1, marks=pytest.mark.slow), pytest.param(2, marks=pytest.mark.slow)]
 
 
-def train_and_score(algorithm: type, policy: str, seed: int, **kwargs: object) -> tuple[float, float]:
+def train_and_score(algorithm: type, policy: str, seed: int, **kwargs: object) -> float:
+    """Mean return of 200 fresh episodes after :data:`BUDGET` steps of training."""
     th.set_num_threads(1)
     env = make_vec_env(CueRecall, n_envs=8, seed=seed, env_kwargs=ENV_KWARGS)
     model = algorithm(policy, env, seed=seed, **HYPERPARAMETERS, **kwargs)
-    start = time.perf_counter()
     model.learn(BUDGET)
-    seconds = time.perf_counter() - start
     mean_return, _ = evaluate_policy(model, make_vec_env(CueRecall, n_envs=4, seed=seed + 100, env_kwargs=ENV_KWARGS), 200)
-    return float(mean_return), seconds
+    return float(mean_return)
 
 
+@pytest.mark.parametrize("seed", SEEDS)
 @pytest.mark.parametrize("policy", ["MlpGruPolicy", "MlpLstmPolicy"])
-def test_memory_ppo_solves_cue_recall(policy: str) -> None:
-    mean_return, seconds = train_and_score(MemoryPPO, policy, seed=0, policy_kwargs=dict(lstm_hidden_size=64))
-    assert mean_return >= 0.95, f"{policy} reached {mean_return:.3f} of the optimal 1.0"
-    assert seconds < 300, f"{seconds:.0f} s of training (about 11 s on an idle 2-core machine)"
+def test_memory_ppo_solves_cue_recall(policy: str, seed: int) -> None:
+    mean_return = train_and_score(MemoryPPO, policy, seed=seed, policy_kwargs=dict(lstm_hidden_size=64))
+    assert mean_return >= 0.95, f"{policy} reached {mean_return:.3f} of the optimal 1.0 at seed {seed}"
 
 
-def test_feed_forward_ppo_stays_at_chance() -> None:
-    mean_return, _ = train_and_score(PPO, "MlpPolicy", seed=0)
-    assert mean_return <= 0.62, f"feed-forward PPO reached {mean_return:.3f}: the task would not need memory"
+@pytest.mark.parametrize("seed", SEEDS)
+def test_feed_forward_ppo_stays_at_chance(seed: int) -> None:
+    mean_return = train_and_score(PPO, "MlpPolicy", seed=seed)
+    assert mean_return <= 0.62, f"feed-forward PPO reached {mean_return:.3f} at seed {seed}: the task would not need memory"
 
 
 # I-Maze 5x5 facing the indicator at the start: the agent walks down the central column and must
@@ -64,35 +71,40 @@ def imaze_success(model: object, seed: int) -> float:
     return float(np.mean(success))
 
 
-def test_neural_map_learns_the_indicator_of_a_small_i_maze() -> None:
+def neural_map_imaze_success(seed: int) -> float:
+    """Success rate of a Neural Map policy after :data:`IMAZE_BUDGET` steps on the small I-Maze (about a minute)."""
     from sb3_memory.envs import IMaze
 
     th.set_num_threads(1)
-    env = make_vec_env(IMaze, n_envs=8, seed=0, env_kwargs=IMAZE_KWARGS)
+    env = make_vec_env(IMaze, n_envs=8, seed=seed, env_kwargs=IMAZE_KWARGS)
     memory_kwargs = dict(channels=16, state_dim=32, read_channels=8)
-    model = MemoryPPO(
-        "NeuralMapPolicy", env, seed=0, policy_kwargs=dict(memory_kwargs=memory_kwargs, net_arch=[64]), **IMAZE_HYPERPARAMETERS
-    )
-    start = time.perf_counter()
+    policy_kwargs = dict(memory_kwargs=memory_kwargs, net_arch=[64])
+    model = MemoryPPO("NeuralMapPolicy", env, seed=seed, policy_kwargs=policy_kwargs, **IMAZE_HYPERPARAMETERS)
     model.learn(IMAZE_BUDGET)
-    seconds = time.perf_counter() - start
-    success = imaze_success(model, seed=100)
-    assert success >= 0.9, f"the Neural Map reached {success:.3f} success (a memoryless policy: at most 0.5)"
-    assert seconds < 480, f"{seconds:.0f} s of training (about 100 s on an idle 2-core machine)"
+    return imaze_success(model, seed=100 + seed)
 
 
-def test_feed_forward_ppo_guesses_the_i_maze_corner() -> None:
+@pytest.mark.slow
+def test_neural_map_learns_the_indicator_of_a_small_i_maze() -> None:
+    # Over seeds 0-2 this setting gave 1.0, 0.57 and 1.0: a seed can stay in the 0.5 optimum of
+    # reaching a corner without the indicator (the thesis's Fig. 7.7 shows it too), so the median counts.
+    successes = [neural_map_imaze_success(seed) for seed in (0, 1, 2)]
+    assert statistics.median(successes) >= 0.9, f"the Neural Map's success per seed: {successes} (memoryless: at most 0.5)"
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_feed_forward_ppo_guesses_the_i_maze_corner(seed: int) -> None:
     from sb3_memory.envs import IMaze
 
     th.set_num_threads(1)
-    env = make_vec_env(IMaze, n_envs=8, seed=0, env_kwargs=IMAZE_KWARGS)
+    env = make_vec_env(IMaze, n_envs=8, seed=seed, env_kwargs=IMAZE_KWARGS)
     hyperparameters = {key: value for key, value in IMAZE_HYPERPARAMETERS.items() if key != "seq_len"}
-    model = PPO("MultiInputPolicy", env, seed=0, **hyperparameters)
+    model = PPO("MultiInputPolicy", env, seed=seed, **hyperparameters)
     model.learn(IMAZE_BUDGET)
 
     class Memoryless:
         def predict(self, obs: object, state: object, starts: object, deterministic: bool) -> tuple[object, None]:
             return model.predict(obs, deterministic=deterministic)[0], None
 
-    success = imaze_success(Memoryless(), seed=100)
-    assert success <= 0.62, f"feed-forward PPO reached {success:.3f}: the task would not need memory"
+    success = imaze_success(Memoryless(), seed=100 + seed)
+    assert success <= 0.62, f"feed-forward PPO reached {success:.3f} at seed {seed}: the task would not need memory"

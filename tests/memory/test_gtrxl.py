@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Any, cast
 
@@ -356,12 +355,9 @@ def test_memory_ppo_gtrxl_solves_cue_recall() -> None:
     model = MemoryPPO(
         "MlpGTrXLPolicy", env, seed=0, policy_kwargs=dict(memory_kwargs=LEARNING_MEMORY), **LEARNING_HYPERPARAMETERS
     )
-    start = time.perf_counter()
     model.learn(LEARNING_BUDGET)
-    seconds = time.perf_counter() - start
     mean_return = cast(float, evaluate_policy(model, make_vec_env(CueRecall, n_envs=4, seed=100, env_kwargs=CUE_RECALL), 200)[0])
     assert mean_return >= 0.95, f"GTrXL reached {mean_return:.3f} of the optimal 1.0"
-    assert seconds < 300, f"{seconds:.0f} s of training (about 17 s on an idle 2-core machine)"
 
 
 def test_feed_forward_ppo_stays_at_chance_on_the_same_task() -> None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
@@ -78,12 +77,9 @@ def test_rl2_gru_adapts_within_a_meta_episode() -> None:
         seed=0,
         device="cpu",
     )
-    start = time.perf_counter()
     model.learn(30_000)
-    seconds = time.perf_counter() - start
     tasks = TaskEnvTasks.from_class(MontyHall, split="test", **BANDIT)
     result = evaluate_meta(model, bandit, tasks, n_tasks=200, n_trials=N_TRIALS, n_envs=8, seed=1)
     first, last = result.success_rate[0], result.success_rate[-1]
     # Without memory no policy beats 1/3 in any trial; adaptation finds the good door by the last trial.
     assert first < 0.5 and last >= 0.9, f"success per trial {result.success_rate}"
-    assert seconds < 60
