@@ -187,6 +187,11 @@ class _GRURecurrence(th.autograd.Function):
         return grad_gi, grad_h0, None, grad_weight, grad_bias, None
 
 
+def _zero_where(h: th.Tensor, episode_starts: th.Tensor) -> th.Tensor:
+    """``h`` ``[B, L, H]`` with the sequences that start an episode (``episode_starts`` ``[B]``) reset to zeros."""
+    return th.where(episode_starts.bool().reshape(-1, 1, 1), th.zeros_like(h), h)
+
+
 class GRUMemory(Memory):
     """A stacked GRU as a memory, computed like ``torch.nn.GRU`` but fast to train on CPU.
 
@@ -353,11 +358,11 @@ class GRUMemory(Memory):
     ) -> tuple[th.Tensor, th.Tensor | None]:
         if x.shape[0] == 1 or not bool(episode_starts[1:].any()):
             # No reset after step 0 (always so when acting): one call over the chunk.
-            y, h_n = self._run_torch(x, self.reset_state(state, episode_starts[0]))
+            y, h_n = self._run_torch(x, _zero_where(state, episode_starts[0]))
             return y, h_n if return_state else None
         if not return_state:
             layout = SubsequenceLayout(episode_starts)
-            start = self.reset_state(state[layout.chunk_of_sub], layout.reset_sub)
+            start = _zero_where(state[layout.chunk_of_sub], layout.reset_sub)
             y_padded, _ = self._run_torch(layout.pad(x), start)
             return layout.unpad(y_padded), None
         # The exact final state of every sequence: one call per segment between distinct reset times.
@@ -365,6 +370,6 @@ class GRUMemory(Memory):
         bounds = [0, *reset_times.tolist(), x.shape[0]]
         outputs = []
         for begin, end in itertools.pairwise(bounds):
-            y, state = self._run_torch(x[begin:end], self.reset_state(state, episode_starts[begin]))
+            y, state = self._run_torch(x[begin:end], _zero_where(state, episode_starts[begin]))
             outputs.append(y)
         return th.cat(outputs), state
