@@ -118,8 +118,8 @@ def check_observation_kind(
         if side < NATURE_CNN_MIN_SIDE:
             raise ValueError(
                 f"{policy_name}'s NatureCNN needs images of at least {NATURE_CNN_MIN_SIDE}x{NATURE_CNN_MIN_SIDE} pixels, "
-                f"got {list(observation_space.shape)}: enlarge the images (the suite's image envs take an image-size "  # type: ignore[arg-type]
-                f"option), pass a smaller features_extractor_class, or use {sibling('Mlp')}"
+                f"got {list(observation_space.shape)}: enlarge the images (sb3_memory/ColorChoice-v0 and "  # type: ignore[arg-type]
+                f"MetaFetch-v0 take image_scale=k), pass a smaller features_extractor_class, or use {sibling('Mlp')}"
             )
 
 

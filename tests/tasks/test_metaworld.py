@@ -114,7 +114,8 @@ def test_meta_episode_success_from_meta_world(reach: MetaWorldTasks) -> None:
     assert info["trial_success"] is True and info["is_success"] is True
     for _ in range(60):
         _, _, _, truncated, info = env.step(np.zeros(4, dtype=np.float32))
-    assert truncated and info["meta_episode"]["successes"] == [True, False] and info["is_success"] is True
+    # The meta-episode's outcome is its last trial's, which idled.
+    assert truncated and info["meta_episode"]["successes"] == [True, False] and info["is_success"] is False
 
 
 def test_sb3_success_rate_and_eval_callback_read_meta_world(reach: MetaWorldTasks) -> None:
