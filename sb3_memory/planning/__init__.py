@@ -1,0 +1,7 @@
+"""Differentiable planning (thesis §3.2-3.3): maze datasets, VIN and GPPN, a supervised trainer.
+
+- :mod:`~sb3_memory.planning.data`: maze datasets in a documented ``.npz`` schema
+  (``python -m sb3_memory.planning.data --help``);
+- :mod:`~sb3_memory.planning.kernels`, :mod:`~sb3_memory.planning.mazes`,
+  :mod:`~sb3_memory.planning.solver`: the transition kernels, maze generators and shortest paths.
+"""
