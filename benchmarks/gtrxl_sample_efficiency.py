@@ -14,6 +14,7 @@ Run (from the repository root)::
 
     python benchmarks/gtrxl_sample_efficiency.py            # default budget, about an hour on 2 cores
     python benchmarks/gtrxl_sample_efficiency.py --quick    # a few minutes
+    python benchmarks/gtrxl_sample_efficiency.py --full     # the thesis's I-Maze scale: days on 2 cores
     python benchmarks/regenerate.py --tables gtrxl_sample_efficiency
 
 A rerun skips the cells already recorded with the same config (see :mod:`harness`).
@@ -49,6 +50,11 @@ ENVS: dict[str, dict[str, Any]] = {
 }
 BUDGETS = {"sb3_memory/IMaze-v0": 500_000, "sb3_memory/CueRecall-v0": 150_000}
 QUICK_BUDGETS = {"sb3_memory/IMaze-v0": 20_000, "sb3_memory/CueRecall-v0": 10_000}
+#: ``--full``: the thesis's I-Maze scale, 10M env steps per run (§7.5.1: "out of the 10 million total", its
+#: I-Maze runs; Fig. 7.1 and 7.4 state no number for 9x9). CueRecall is not a thesis task; it gets the same.
+FULL_BUDGETS = {"sb3_memory/IMaze-v0": 10_000_000, "sb3_memory/CueRecall-v0": 10_000_000}
+#: The success windows of a ``--full`` run: 100 per curve, as the default's 50 and 15.
+FULL_WINDOW = 100_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,15 +132,21 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help=f"budgets {QUICK_BUDGETS} (a few minutes)")
+    budget = parser.add_mutually_exclusive_group()
+    budget.add_argument("--quick", action="store_true", help=f"budgets {QUICK_BUDGETS} (a few minutes)")
+    budget.add_argument(
+        "--full",
+        action="store_true",
+        help=f"the thesis's I-Maze scale: budgets {FULL_BUDGETS}, success windows of {FULL_WINDOW:,} steps (days on 2 cores)",
+    )
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--envs", nargs="+", default=list(ENVS), choices=list(ENVS))
     parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=list(POLICIES))
     parser.add_argument("--workers", type=int, default=2, help="parallel processes (default 2, one per core)")
     parser.add_argument("--out", type=Path, default=RAW / TABLE)
     args = parser.parse_args(argv)
-    budgets = QUICK_BUDGETS if args.quick else BUDGETS
-    config = dataclasses.asdict(Config(window=2_000) if args.quick else Config())
+    budgets = QUICK_BUDGETS if args.quick else FULL_BUDGETS if args.full else BUDGETS
+    config = dataclasses.asdict(Config(window=2_000) if args.quick else Config(window=FULL_WINDOW) if args.full else Config())
     # Longest runs first, so that the two workers finish together.
     cells = sorted(grid(args.envs, args.policies, args.seeds, budgets), key=lambda c: (-c.budget, c.policy in ("LSTM", "GRU")))
     run_grid(cells, train_cell, table=TABLE, kind="learning", config=config, out=args.out, workers=args.workers)

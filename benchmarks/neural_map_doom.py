@@ -20,6 +20,7 @@ Run (from the repository root)::
 
     python benchmarks/neural_map_doom.py            # default budget
     python benchmarks/neural_map_doom.py --quick    # a few minutes
+    python benchmarks/neural_map_doom.py --full     # the thesis's 150,000 training episodes per run: weeks on 2 cores
     python benchmarks/regenerate.py --tables neural_map_doom
 
 A rerun skips the cells already recorded with the same config (see :mod:`harness`).
@@ -64,6 +65,27 @@ class Config:
     gamma: float = 0.99
     eval_episodes: int = 150
     device: str = "cpu"
+
+
+#: ``--full``: the thesis's training, 1500 updates of 100 episodes (§2.5.3, Table 2.3), and its evaluation,
+#: 100 episodes in each of 10 test mazes per size (Table 2.2), here over the sizes 4-6.
+FULL_EPISODES = 1_500 * 100
+FULL_EVAL_EPISODES = 100 * 10 * 3
+
+
+def full_budgets(maze_sizes: tuple[int, ...]) -> dict[str, int]:
+    """``--full``'s env steps per run of each task: :data:`FULL_EPISODES` episodes at the task's horizon.
+
+    The horizon is averaged over the maze sizes; Indicator and Minotaur episodes can end before it, so
+    this bounds the thesis's env steps from above (a Repeating episode always lasts its horizon).
+    """
+    import numpy as np
+
+    from sb3_memory.envs import IndicatorMaze, MinotaurMaze, RepeatingMaze
+
+    classes = dict(zip(TASKS, (IndicatorMaze, RepeatingMaze, MinotaurMaze), strict=True))
+    mean_cells = float(np.mean([size * size for size in maze_sizes]))
+    return {task: round(FULL_EPISODES * cls.default_horizon_per_cell * mean_cells) for task, cls in classes.items()}
 
 
 def _make_env(env_id: str, settings: Config, split: str, sigma: float | None, towers: bool = True) -> Any:
@@ -117,17 +139,28 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="4,096 steps per run, 32 evaluation episodes")
-    parser.add_argument("--timesteps", type=int, default=200_000, help="env steps per run (default 200,000)")
+    full = ", ".join(f"{task.removeprefix('sb3_memory/')} {steps:,}" for task, steps in full_budgets(Config.maze_sizes).items())
+    budget = parser.add_mutually_exclusive_group()
+    budget.add_argument("--quick", action="store_true", help="4,096 steps per run, 32 evaluation episodes")
+    budget.add_argument(
+        "--full",
+        action="store_true",
+        help=f"the thesis's scale: {FULL_EPISODES:,} training episodes per run (1500 updates of 100, Table 2.3) as env "
+        f"steps at the task's mean horizon ({full}), "
+        f"and {FULL_EVAL_EPISODES:,} test episodes (100 in each of 10 mazes per size)",
+    )
+    parser.add_argument("--timesteps", type=int, default=200_000, help="env steps per run (default 200,000; not with --full)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--agents", nargs="+", default=list(AGENTS), choices=list(AGENTS))
     parser.add_argument("--workers", type=int, default=2, help="parallel processes (default 2, one per core)")
     parser.add_argument("--out", type=Path, default=RAW / TABLE)
     args = parser.parse_args(argv)
-    config = dataclasses.asdict(Config(eval_episodes=32) if args.quick else Config())
+    eval_episodes = 32 if args.quick else FULL_EVAL_EPISODES if args.full else Config.eval_episodes
+    config = dataclasses.asdict(Config(eval_episodes=eval_episodes))
     config["maze_sizes"] = list(config["maze_sizes"])  # as JSON stores it, so that done cells are found
-    cells = grid(args.tasks, args.agents, args.seeds, 4_096 if args.quick else args.timesteps)
+    budget = 4_096 if args.quick else full_budgets(Config.maze_sizes) if args.full else args.timesteps
+    cells = grid(args.tasks, args.agents, args.seeds, budget)
     cells.sort(key=lambda c: (c.policy == "LSTM", c.env_id, c.policy, c.seed))  # the slow map agents first
     run_grid(cells, train_cell, table=TABLE, kind="doom", config=config, out=args.out, workers=args.workers)
 

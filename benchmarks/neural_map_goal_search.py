@@ -20,6 +20,7 @@ Run (from the repository root)::
 
     python benchmarks/neural_map_goal_search.py            # default budget (about an hour on 2 cores)
     python benchmarks/neural_map_goal_search.py --quick    # a few minutes
+    python benchmarks/neural_map_goal_search.py --full     # the thesis's evaluation, 10M steps per run: a day or more
     python benchmarks/neural_map_goal_search.py --maze-sizes 7 --timesteps 1500000 \
         --agents Random LSTM "Neural Map + GRU (8x8)"      # the smallest mazes, at a budget that learns
     python benchmarks/regenerate.py --tables neural_map_goal_search
@@ -79,6 +80,13 @@ class Config:
     device: str = "cpu"
 
 
+#: ``--full``: Table 2.1's evaluation, one episode per held-out maze on average (the test split holds 1000
+#: layouts over sizes 7-15, as the thesis's), and 10M env steps per run. The thesis states no training
+#: budget for Goal-Search; 10M is the scale it states for its I-Maze runs (§7.5.1).
+FULL_EVAL_EPISODES = 1_000
+FULL_TIMESTEPS = 10_000_000
+
+
 def _evaluate(model: Any, split: str, settings: Config, seed: int) -> dict[str, list[float]]:
     """Success, maze size and return of ``eval_episodes`` episodes of ``split`` (sampled actions; None: random)."""
     import gymnasium as gym
@@ -128,8 +136,15 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="4,096 steps per run, 48 evaluation episodes (a few minutes)")
-    parser.add_argument("--timesteps", type=int, default=400_000, help="env steps per run (default 400,000)")
+    budget = parser.add_mutually_exclusive_group()
+    budget.add_argument("--quick", action="store_true", help="4,096 steps per run, 48 evaluation episodes (a few minutes)")
+    budget.add_argument(
+        "--full",
+        action="store_true",
+        help=f"the thesis's scale: {FULL_EVAL_EPISODES:,} evaluation episodes per split (Table 2.1's 1000 held-out mazes) "
+        f"and {FULL_TIMESTEPS:,} steps per run (the thesis states no Goal-Search budget; its I-Maze runs take 10M)",
+    )
+    parser.add_argument("--timesteps", type=int, default=None, help="env steps per run (default 400,000; --full 10,000,000)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--agents", nargs="+", default=list(AGENTS), choices=list(AGENTS))
     parser.add_argument(
@@ -147,9 +162,10 @@ def main(argv: Sequence[str] | None = None) -> None:
         GoalSearch(maze_sizes=sizes)  # a bad size fails here, with the env's message, not in a worker
     except ValueError as error:
         parser.error(f"--maze-sizes: {error}")
-    config = dataclasses.asdict(Config(maze_sizes=sizes, eval_episodes=48) if args.quick else Config(maze_sizes=sizes))
+    eval_episodes = 48 if args.quick else FULL_EVAL_EPISODES if args.full else Config.eval_episodes
+    config = dataclasses.asdict(Config(maze_sizes=sizes, eval_episodes=eval_episodes))
     config["maze_sizes"] = list(sizes)  # as JSON stores it, so that done cells are found
-    budget = 4_096 if args.quick else args.timesteps
+    budget = 4_096 if args.quick else args.timesteps or (FULL_TIMESTEPS if args.full else 400_000)
     cells = [
         Cell(c.env_id, c.policy, c.seed, 0 if c.policy == "Random" else c.budget)
         for c in grid([ENV_ID], args.agents, args.seeds, budget)

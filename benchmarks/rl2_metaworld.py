@@ -11,6 +11,7 @@ Run (from the repository root)::
 
     python benchmarks/rl2_metaworld.py            # default budget (about an hour on 2 CPU cores)
     python benchmarks/rl2_metaworld.py --quick    # a few minutes
+    python benchmarks/rl2_metaworld.py --full     # Meta-World's own horizon and all 50 goals per split: days
     python benchmarks/regenerate.py --tables rl2_metaworld
 
 A rerun skips the seeds whose record (same config) already exists.
@@ -64,6 +65,12 @@ class Config:
 
 
 QUICK = dataclasses.replace(Config(), timesteps=16_000, eval_tasks=8)
+#: ``--full``: the thesis has no Meta-World experiment, so the benchmark's own scale: trials of Meta-World's
+#: 500-step horizon, evaluation on all 50 goals of each split, and 20M env steps per seed (our choice: 10,000
+#: meta-episodes, 13x the default budget; the published RL² runs are far larger).
+FULL = dataclasses.replace(
+    Config(), max_episode_steps=500, timesteps=20_000_000, n_steps=500, batch_size=2000, seq_len=250, eval_tasks=50
+)
 
 
 def train_and_evaluate(config: Config, seed: int) -> dict[str, Any]:
@@ -144,14 +151,21 @@ def done_seeds(folder: Path, config: dict[str, Any]) -> set[int]:
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help=f"{QUICK.timesteps:,} steps per seed (a few minutes)")
+    budget = parser.add_mutually_exclusive_group()
+    budget.add_argument("--quick", action="store_true", help=f"{QUICK.timesteps:,} steps per seed (a few minutes)")
+    budget.add_argument(
+        "--full",
+        action="store_true",
+        help=f"Meta-World's scale (the thesis has none): trials of {FULL.max_episode_steps} steps, {FULL.eval_tasks} goals "
+        f"per split, {FULL.timesteps:,} steps per seed (days on 2 cores)",
+    )
     parser.add_argument("--timesteps", type=int, help="env steps per seed (overrides the budget)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--env-steps", type=int, default=1000, help="steps of the env-speed measurement")
     parser.add_argument("--out", type=Path, default=RAW / TABLE)
     args = parser.parse_args(argv)
     th.set_num_threads(1)
-    config = QUICK if args.quick else Config()
+    config = QUICK if args.quick else FULL if args.full else Config()
     if args.timesteps:
         config = dataclasses.replace(config, timesteps=args.timesteps)
     config_dict = dataclasses.asdict(config)
@@ -167,7 +181,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             metrics = train_and_evaluate(config, seed)
             record = {
                 "kind": "rl2",
-                "budget": "custom" if args.timesteps else "quick" if args.quick else "default",
+                "budget": "custom" if args.timesteps else "quick" if args.quick else "full" if args.full else "default",
                 "config": config_dict,
                 "seed": seed,
                 "metrics": metrics,

@@ -262,3 +262,17 @@ def test_gtrxl_target_is_met_in_under_half_the_lstm_steps(tmp_path: Path) -> Non
 )
 def test_gtrxl_target_is_not_met_otherwise(tmp_path: Path, gtrxl_success: dict[int, list[float | None]], verdict: str) -> None:
     assert _imaze_verdict(tmp_path, gtrxl_success).endswith(verdict)
+
+
+@pytest.mark.parametrize("script", ["gtrxl_sample_efficiency", "neural_map_goal_search", "neural_map_doom", "rl2_metaworld"])
+def test_learning_scripts_have_a_full_budget(script: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """``sb3-memory bench TABLE --full`` passes ``--full`` on: every learning script takes it, and not with ``--quick``."""
+    if script == "rl2_metaworld":
+        pytest.importorskip("metaworld", reason="rl2_metaworld needs the metaworld extra")
+    module = load_benchmark(script)
+    with pytest.raises(SystemExit) as help_exit:
+        module.main(["--help"])
+    assert help_exit.value.code == 0 and "--full" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as both_exit:
+        module.main(["--quick", "--full"])
+    assert both_exit.value.code == 2 and "not allowed with argument" in capsys.readouterr().err

@@ -72,8 +72,10 @@ def test_table_has_a_section_per_config_largest_budget_first_with_its_maze_sizes
     _write(tmp_path / "raw" / TABLE, records)
     md_path, csv_path = neural_map_tables.build_neural_map_goal_search(tmp_path / "raw", tmp_path)
     text = md_path.read_text(encoding="utf-8")
-    first = text.index("## 1500000 env steps per run on maze sizes 7;")
-    second = text.index("## 400000 env steps per run on maze sizes 7 9 11 13 15;")
+    # Third-level headings: the README shows the sections after the first inside a section of its own.
+    first = text.index("\n### 1500000 env steps per run on maze sizes 7;")
+    second = text.index("\n### 400000 env steps per run on maze sizes 7 9 11 13 15;")
+    assert "\n## " not in text[text.index("<!-- readme excerpt -->") :]
     assert first < text.index("<!-- readme excerpt -->") < second
     assert "`seq_len=128`" in text[first:second] and "`seq_len=32`" in text[second:]
     note = "Trained and evaluated on maze sizes 7 only; the thesis column is its total over sizes 7-15."

@@ -61,7 +61,7 @@ def build_env_speed(raw: Path, out: Path) -> list[Path]:
     lines = [
         "# Env speed",
         "",
-        generated_line(TABLE, f"{len(records)} measurements", "; rerun `python benchmarks/env_speed.py` and regenerate."),
+        generated_line(TABLE, f"{len(records)} measurements"),
         "",
         f"- Single process, uniformly random actions, resets included; "
         f"{distinct(r['n_steps'] for r in records)} steps per measurement, envs built by `gymnasium.make` "

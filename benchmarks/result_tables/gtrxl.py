@@ -42,15 +42,12 @@ Runs = list[tuple[str, dict[str, Any]]]
 def _header(records: Runs) -> list[str]:
     all_records = [record for _, record in records]
     counts = f"{len({run for run, _ in records})} run(s), {len(records)} records"
-    rerun = (
-        ". Do not edit by hand; rerun `python benchmarks/gtrxl_latency.py` and `python benchmarks/gtrxl_training.py`, "
-        f"then regenerate. Intervals: 95% bootstrap of the mean ({bootstrap_text()})."
-    )
     return [
         "# Gated Transformer-XL: acting latency, training throughput, state size, identity map",
         "",
-        generated_line(TABLE, counts, rerun),
+        generated_line(TABLE, counts, ["gtrxl_latency.py", "gtrxl_training.py"]),
         "",
+        f"- Intervals: 95% bootstrap of the mean ({bootstrap_text()}).",
         f"- Machine: {machine_text(all_records)}; torch threads "
         f"{distinct(r['torch_threads'] for r in all_records)}. Other processes may have shared the CPU: read the ratios.",
         f"- Versions: {versions_text(all_records)}.",

@@ -13,6 +13,7 @@ from result_tables import (
     README_EXCERPT,
     bootstrap_mean,
     bootstrap_text,
+    budgets_line,
     distinct,
     generated_line,
     interval_cells,
@@ -86,11 +87,10 @@ ByMemory = dict[str, list[dict[str, Any]]]
 
 
 def _header(runs: list[dict[str, Any]]) -> list[str]:
-    rerun = ". Do not edit by hand; rerun `python benchmarks/gtrxl_sample_efficiency.py`, then regenerate."
     return [
         "# GTrXL variants vs LSTM and GRU: sample efficiency (thesis Fig. 7.1, Table 6.10)",
         "",
-        generated_line(TABLE, f"{len(runs)} run(s)", rerun),
+        generated_line(TABLE, f"{len(runs)} run(s)"),
         "",
         f"- Success: the success rate of the training episodes (stochastic actions) that ended in each window of "
         f"env steps; steps to {THRESHOLD:.0%}: the end of the first window at or above it; final: the mean of the last "
@@ -103,14 +103,19 @@ def _header(runs: list[dict[str, Any]]) -> list[str]:
         "for the ranking only.",
         f"- Machine: {machine_text(runs)}; {distinct(r['workers'] for r in runs)} worker process(es) with one torch thread each.",
         f"- Versions: {versions_text(runs)}.",
+        budgets_line(TABLE),
         "",
     ]
 
 
 def _config_lines(config: dict[str, Any], by_env: dict[str, ByMemory]) -> list[str]:
-    """The heading of a config's section and the policies of its memories."""
+    """The heading of a config's section and the policies of its memories.
+
+    The heading is of the third level, below the table's sections, and each env's of the fourth: the
+    README shows the sections after the first one inside one of its own sections.
+    """
     lines = [
-        f"## {config['n_envs']} envs, `n_steps={config['n_steps']}`, `batch_size={config['batch_size']}`, "
+        f"### {config['n_envs']} envs, `n_steps={config['n_steps']}`, `batch_size={config['batch_size']}`, "
         f"`seq_len={config['seq_len']}`, `n_epochs={config['n_epochs']}`, `learning_rate={config['learning_rate']}`, "
         f"`ent_coef={config['ent_coef']}`, windows of {config['window']:,} steps",
         "",
@@ -180,7 +185,7 @@ def _env_section(env_id: str, by_memory: ByMemory, csv_rows: list[list[Any]]) ->
             ratio = mean_steps[row[0]][0] / lstm[0]
             row[5] = f"{ratio:.2f}" + ("" if mean_steps[row[0]][1] and lstm[1] else " (bounds)")
     header = ["memory", "seeds", "final success", f"seeds reaching {THRESHOLD:.0%}", f"steps to {THRESHOLD:.0%}"]
-    lines = [f"### `{env_id}`{options}, budget {budget} env steps per run", ""]
+    lines = [f"#### `{env_id}`{options}, budget {budget} env steps per run", ""]
     lines += [*markdown_table([*header, "/ LSTM", "fps (shared CPU)", "thesis DMLab-30 HNR"], rows, "lrrrrrrr"), ""]
     # The target is stated for I-Maze (the thesis's Fig. 7.1); other envs show the ratios only.
     if lstm is not None and "GTrXL (GRU)" in mean_steps and "IMaze" in env_id:
@@ -201,7 +206,7 @@ def build_gtrxl_sample_efficiency(raw: Path, out: Path) -> list[Path]:
     for record in runs:
         by_config[json.dumps(record["config"], sort_keys=True)][record["cell"]["env_id"]][record["cell"]["policy"]].append(record)
     configs = sorted(by_config, key=lambda key: -json.loads(key)["window"])
-    lines, csv_rows = _header(runs), []
+    lines, csv_rows = [*_header(runs), "## Learning curves by setting", ""], []
     for index, config_key in enumerate(configs):
         lines += _config_lines(json.loads(config_key), by_config[config_key])
         if index == 0:

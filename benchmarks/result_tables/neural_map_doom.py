@@ -12,6 +12,7 @@ import numpy as np
 from result_tables import (
     README_EXCERPT,
     bootstrap_text,
+    budgets_line,
     distinct,
     generated_line,
     interval_cells,
@@ -83,11 +84,10 @@ ByAgent = dict[str, list[dict[str, Any]]]
 
 
 def _header(runs: list[dict[str, Any]]) -> list[str]:
-    rerun = ". Do not edit by hand; rerun `python benchmarks/neural_map_doom.py`, then regenerate."
     return [
         "# Doom-task analogues: controller Neural Maps vs LSTM (thesis Tables 2.2 and 2.3)",
         "",
-        generated_line(TABLE, f"{len(runs)} run(s)", rerun),
+        generated_line(TABLE, f"{len(runs)} run(s)"),
         "",
         "- Test mazes only, sampled actions. Accuracy: % of episodes with `info['success']` (Indicator: the matching "
         "tower; Minotaur: red tower, then back to green); reward: the mean episode return (Repeating: correct minus "
@@ -96,6 +96,7 @@ def _header(runs: list[dict[str, Any]]) -> list[str]:
         "env steps; ours: the ray-cast grid mazes of `sb3_memory.envs.doom_mazes`.",
         f"- Machine: {machine_text(runs)}; {distinct(r['workers'] for r in runs)} worker process(es) with one torch thread each.",
         f"- Versions: {versions_text(runs)}.",
+        budgets_line(TABLE),
         "",
     ]
 

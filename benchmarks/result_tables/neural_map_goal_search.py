@@ -13,6 +13,7 @@ from result_tables import (
     README_EXCERPT,
     bootstrap_mean,
     bootstrap_text,
+    budgets_line,
     distinct,
     generated_line,
     interval_cells,
@@ -70,11 +71,10 @@ def _interval(values: list[float]) -> str:
 
 
 def _header(runs: list[dict[str, Any]]) -> list[str]:
-    rerun = ". Do not edit by hand; rerun `python benchmarks/neural_map_goal_search.py`, then regenerate."
     return [
         "# Goal-Search: Neural Maps vs LSTM and GRU (thesis Table 2.1)",
         "",
-        generated_line(TABLE, f"{len(runs)} run(s)", rerun),
+        generated_line(TABLE, f"{len(runs)} run(s)"),
         "",
         "- Success in % of evaluation episodes (sampled actions) on the train split and on the held-out test mazes "
         "(1000 layouts over sizes 7-15, 12 of them of size 7), by maze size; mean over seeds with a 95% bootstrap "
@@ -82,14 +82,19 @@ def _header(runs: list[dict[str, Any]]) -> list[str]:
         "more env steps; both ego maps are 15x15 over twice the maze, in cells of 2 x 2 squares).",
         f"- Machine: {machine_text(runs)}; {distinct(r['workers'] for r in runs)} worker process(es) with one torch thread each.",
         f"- Versions: {versions_text(runs)}.",
+        budgets_line(TABLE),
         "",
     ]
 
 
 def _config_lines(config: dict[str, Any], by_agent: ByAgent, budget: str, train_sizes: str) -> list[str]:
-    """The heading of a config's section and the policies of its agents."""
+    """The heading of a config's section and the policies of its agents.
+
+    The heading is of the third level, below the table's sections: the README shows the sections after
+    the first one inside one of its own sections.
+    """
     lines = [
-        f"## {budget} env steps per run on maze sizes {train_sizes}; {config['n_envs']} envs, `n_steps={config['n_steps']}`, "
+        f"### {budget} env steps per run on maze sizes {train_sizes}; {config['n_envs']} envs, `n_steps={config['n_steps']}`, "
         f"`batch_size={config['batch_size']}`, `seq_len={config['seq_len']}`, `n_epochs={config['n_epochs']}`, "
         f"`learning_rate={config['learning_rate']}`; {config['eval_episodes']} evaluation episodes per split of at "
         f"most {config['eval_horizon']} steps",
@@ -168,7 +173,7 @@ def build_neural_map_goal_search(raw: Path, out: Path) -> list[Path]:
     by_config: dict[str, ByAgent] = defaultdict(lambda: defaultdict(list))
     for record in runs:
         by_config[json.dumps(record["config"], sort_keys=True)][record["cell"]["policy"]].append(record)
-    lines, csv_rows = _header(runs), []
+    lines, csv_rows = [*_header(runs), "## Success by setting", ""], []
     configs = sorted(by_config.items(), key=lambda item: (-json.loads(item[0])["eval_episodes"], -_budget(item[1])))
     for index, (config_key, by_agent) in enumerate(configs):
         config = json.loads(config_key)

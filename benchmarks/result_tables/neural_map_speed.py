@@ -34,11 +34,10 @@ def _agent(record: dict[str, Any]) -> str:
 
 def _header(records: list[dict[str, Any]]) -> list[str]:
     config = records[0]["config"]
-    rerun = ". Do not edit by hand; rerun `python benchmarks/neural_map_speed.py`, then regenerate."
     return [
         "# Neural Map: training throughput and state size vs MemoryPPO-LSTM",
         "",
-        generated_line(TABLE, f"{len(records)} records", rerun),
+        generated_line(TABLE, f"{len(records)} records"),
         "",
         f"- fps of `model.learn({distinct(r['timesteps'] for r in records)})` on `sb3_memory/GoalSearch-v0` "
         f"(position signals), {config['n_envs']} envs, `n_steps={config['n_steps']}`, `batch_size={config['batch_size']}`, "

@@ -57,7 +57,7 @@ def _header(records: list[tuple[str, dict[str, Any]]], setting: list[tuple[str, 
     return [
         "# PPO training throughput on CPU",
         "",
-        generated_line(TABLE, counts, ". Do not edit by hand; rerun `python benchmarks/ppo_throughput.py` and regenerate."),
+        generated_line(TABLE, counts),
         "",
         "## Setting",
         "",

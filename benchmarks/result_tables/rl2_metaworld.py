@@ -11,6 +11,7 @@ import numpy as np
 
 from result_tables import (
     bootstrap_text,
+    budgets_line,
     distinct,
     generated_line,
     interval_cells,
@@ -99,7 +100,7 @@ def build_rl2_metaworld(raw: Path, out: Path) -> list[Path]:
     speeds = [r for r in records if r.get("kind") == "env_speed"]
     counts = f"{len(runs)} training run(s), {len(speeds)} env-speed measurement(s)"
     lines = ["# RL² on Meta-World ML1 (MemoryPPO + GRU + MetaEpisode)", ""]
-    lines += [generated_line(TABLE, counts, "; rerun `python benchmarks/rl2_metaworld.py` and regenerate."), ""]
+    lines += [generated_line(TABLE, counts), "", budgets_line(TABLE), ""]
     csv_rows: list[list[Any]] = []
     # One section per configuration (a quick and a default budget are never mixed).
     by_config: dict[str, list[dict[str, Any]]] = defaultdict(list)
