@@ -53,6 +53,7 @@ from sb3_memory.memory.neural_map_ops import (
     read_cells,
     write_cells,
 )
+from sb3_memory.memory.neural_map_recurrence import fused_weights, im2col_index, neural_map_recurrence
 from sb3_memory.observation_keys import EGO_MOTION_KEY, HEADING_KEY, HEADING_STEPS, POSITION_KEY
 
 WRITES = ("gru", "plain")
@@ -93,8 +94,13 @@ class NeuralMapMemory(Memory):
     """
 
     reads_observation: ClassVar[bool] = True
+    #: Whether the map can run the fused recurrence of :mod:`~sb3_memory.memory.neural_map_recurrence`
+    #: (it writes at cells known from the side inputs and does not move; no controller, one read layer).
+    fused_recurrence: ClassVar[bool] = True
     position_low: th.Tensor  # buffers: the low corner of the position space, [2]
-    cells_per_map_cell: th.Tensor  # and the maze cells per map cell along rows and columns, [2]
+    cells_per_map_cell: th.Tensor  # the maze cells per map cell along rows and columns, [2]
+    map_limit: th.Tensor  # the last map row and column, [2] (int64)
+    im2col: th.Tensor  # the fused read's conv taps (im2col_index), [L * 9] (int64)
 
     def __init__(
         self,
@@ -130,6 +136,11 @@ class NeuralMapMemory(Memory):
             self.query = nn.Linear(self.state_dim + self.channels, self.channels)
         self.writer: nn.Module = (GRUWrite if write == "gru" else PlainWrite)(self.state_dim, self.channels)
         self.output_dim = 3 * self.channels
+        # Constants are non-persistent buffers: they follow .to(device) and stay out of saved models.
+        self.register_buffer("map_limit", th.tensor(self.map_shape) - 1, persistent=False)
+        self.fused = self.fused_recurrence and not controller and int(read_layers) == 1
+        if self.fused:
+            self.register_buffer("im2col", im2col_index(self.map_shape), persistent=False)
 
     # --- what differs between the allocentric and the ego-centric map ---------------------------
 
@@ -153,9 +164,12 @@ class NeuralMapMemory(Memory):
         :param side: ``{"position": [B, 2]}``.
         :return: the map ``[B, C, H, W]`` and the cells ``[B, 2]`` (int64 rows, columns).
         """
-        cells = ((side[POSITION_KEY] - self.position_low) / self.cells_per_map_cell).floor().long()
-        limit = th.tensor(self.map_shape, device=cells.device) - 1
-        return memory["map"], th.minimum(cells.clamp(min=0), limit)
+        return memory["map"], self._cells(side[POSITION_KEY])
+
+    def _cells(self, position: th.Tensor) -> th.Tensor:
+        """``psi(position)``, clipped to the map: ``[..., 2]`` positions to int64 rows, columns."""
+        cells = ((position - self.position_low) / self.cells_per_map_cell).floor().long()
+        return th.minimum(cells.clamp(min=0), self.map_limit)
 
     # --- the protocol ---------------------------------------------------------------------------
 
@@ -195,7 +209,43 @@ class NeuralMapMemory(Memory):
         self, x: th.Tensor, state: State, episode_starts: th.Tensor, side: dict[str, th.Tensor], trace: bool
     ) -> tuple[th.Tensor, dict[str, th.Tensor], dict[str, th.Tensor]]:
         """The recurrence over the ``T`` steps; ``trace`` also collects attention and written cells."""
-        memory = dict(self._check(x, state, episode_starts, side))
+        memory = self._check(x, state, episode_starts, side)
+        if self.fused:
+            return self._run_fused(x, memory, episode_starts, side, trace)
+        return self._run_steps(x, memory, episode_starts, side, trace)
+
+    def _run_fused(
+        self, x: th.Tensor, memory: dict[str, th.Tensor], episode_starts: th.Tensor, side: dict[str, th.Tensor], trace: bool
+    ) -> tuple[th.Tensor, dict[str, th.Tensor], dict[str, th.Tensor]]:
+        """:meth:`_run` by the fused recurrence (hand-written backward pass); the same numbers as :meth:`_run_steps`."""
+        n_steps, batch = x.shape[:2]
+        maps = memory["map"]
+        s_all = F.relu(F.linear(x, self.embed.weight, self.embed.bias))  # [T, B, state_dim]
+        starts = episode_starts.to(x.dtype)
+        # One host sync per chunk, none when acting (T = 1): steps without a reset skip the mask.
+        reset_steps = [True] if n_steps == 1 else (starts != 0).any(dim=1).tolist()
+        cells = self._cells(side[POSITION_KEY])  # [T, B, 2]
+        weights = fused_weights(self.read, self.query, self.writer, self.state_dim, self.write_kind == "gru")
+        y, final, alpha = neural_map_recurrence(
+            self.write_kind == "gru",
+            1.0 - starts,
+            cells[..., 0] * self.map_shape[1] + cells[..., 1],
+            self.im2col,
+            s_all,
+            maps.flatten(2).transpose(1, 2),  # channels-last [B, H * W, C]
+            weights,
+            reset_steps,
+            trace=trace,
+        )
+        new_map = final.transpose(1, 2).reshape(maps.shape)
+        info = {"attention": alpha.view(n_steps, batch, *self.map_shape), "written_cell": cells} if alpha is not None else {}
+        return y, {"map": new_map}, info
+
+    def _run_steps(
+        self, x: th.Tensor, state: dict[str, th.Tensor], episode_starts: th.Tensor, side: dict[str, th.Tensor], trace: bool
+    ) -> tuple[th.Tensor, dict[str, th.Tensor], dict[str, th.Tensor]]:
+        """:meth:`_run` step by step under autograd: every option (the controller, ego maps, deeper reads)."""
+        memory = dict(state)
         s_all = F.relu(F.linear(x, self.embed.weight, self.embed.bias))  # [T, B, state_dim]
         keep_all = (1.0 - episode_starts.to(x.dtype)).unsqueeze(-1)  # [T, B, 1]
         width = self.map_shape[1]
@@ -291,7 +341,9 @@ class EgoNeuralMapMemory(NeuralMapMemory):
     """
 
     FRAMES = ("world", "agent")
+    fused_recurrence: ClassVar[bool] = False  # the map moves every step
     heading_steps: th.Tensor  # buffer: rows, columns of a step north, east, south, west, [4, 2]
+    centre: th.Tensor  # buffer: the centre cell, where the map is written, [2] (int64)
 
     def __init__(self, input_dim: int, *, frame: str = "world", cell_size: int = 1, **kwargs: Any) -> None:
         if frame not in self.FRAMES:
@@ -332,6 +384,7 @@ class EgoNeuralMapMemory(NeuralMapMemory):
             raise ValueError(f"the ego map needs odd sides (a centre cell), got map_size={shape}")
         steps = th.as_tensor(HEADING_STEPS, dtype=th.float32)  # rows, columns of north, east, south, west
         self.register_buffer("heading_steps", steps, persistent=False)
+        self.register_buffer("centre", th.tensor([shape[0] // 2, shape[1] // 2]), persistent=False)
         return shape  # type: ignore[return-value]
 
     def _locate(self, memory: dict[str, th.Tensor], side: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor]:
@@ -358,8 +411,7 @@ class EgoNeuralMapMemory(NeuralMapMemory):
         else:
             # Forward is up (row - 1), right is column + 1, in the frame before the turn.
             maps = counter_transform(maps, th.cat((-forward, right), dim=1), turn)
-        centre = th.tensor([self.map_shape[0] // 2, self.map_shape[1] // 2], device=maps.device)
-        return maps, centre.expand(maps.shape[0], 2)
+        return maps, self.centre.expand(maps.shape[0], 2)
 
 
 def _pair(size: int | tuple[int, int]) -> tuple[int, int]:

@@ -77,15 +77,12 @@ def counter_transform(maps: th.Tensor, shift: th.Tensor, quarter_turns: th.Tenso
     rows, cols = rows.expand(batch, height, width), cols.expand(batch, height, width)
     if quarter_turns is not None:
         # Express each new cell in the frame the agent had before its turn: a clockwise quarter
-        # turn maps relative (row, col) to (col, -row) (what is ahead now was to the right before).
+        # turn maps relative (row, col) to (col, -row) (what is ahead now was to the right before),
+        # k turns to (cos row + sin col, cos col - sin row) with the cosine and sine of k quarter
+        # turns, integers computed on the device (no host sync to branch on the turns).
         turns = quarter_turns.round().long().remainder(4).view(batch, 1, 1)
-        for k in (1, 2, 3):
-            turned = turns == k
-            if bool(turned.any()):
-                r_k, c_k = rows, cols
-                for _ in range(k):
-                    r_k, c_k = c_k, -r_k
-                rows, cols = th.where(turned, r_k, rows), th.where(turned, c_k, cols)
+        cos, sin = (1 - turns % 2) * (1 - turns), (turns % 2) * (2 - turns)
+        rows, cols = cos * rows + sin * cols, cos * cols - sin * rows
     shift = shift.round().long()
     src_rows = rows + height // 2 + shift[:, 0].view(batch, 1, 1)
     src_cols = cols + width // 2 + shift[:, 1].view(batch, 1, 1)

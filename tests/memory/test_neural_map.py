@@ -13,7 +13,7 @@ from gymnasium import spaces
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_memory import MemoryPPO
-from sb3_memory.memory.neural_map import EgoNeuralMapMemory, NeuralMapMemory
+from sb3_memory.memory.neural_map import WRITES, EgoNeuralMapMemory, NeuralMapMemory
 from sb3_memory.memory.neural_map_ops import context_read, counter_transform, read_cells, write_cells
 from sb3_memory.policies import MapInputExtractor
 from sb3_memory.testing import random_episode_starts, replay_errors, step_vs_chunk_error
@@ -113,6 +113,18 @@ def test_counter_transform_turns_the_map_against_the_agents_turn() -> None:
     assert th.equal(back, maps)
 
 
+def test_counter_transform_turns_each_map_by_its_own_number_of_quarter_turns() -> None:
+    # One batch holds every turn, so a rotation that is right for one k only cannot pass.
+    maps = th.randn(1, 2, 5, 5, generator=th.Generator().manual_seed(0)).repeat(4, 1, 1, 1)
+    turned = counter_transform(maps, th.zeros(4, 2), th.tensor([0.0, 1.0, 2.0, 3.0]))
+    expected = maps.clone()
+    for k in range(1, 4):
+        for _ in range(k):
+            expected[k : k + 1] = counter_transform(expected[k : k + 1], th.zeros(1, 2), th.tensor([1.0]))
+    assert th.equal(turned, expected)
+    assert th.equal(counter_transform(maps, th.zeros(4, 2), th.tensor([4.0, -3.0, -2.0, -1.0])), expected)
+
+
 def test_context_weights_sum_to_one_and_read_the_attended_cell() -> None:
     maps = th.zeros(2, 3, 4, 4)
     maps[:, :, 1, 2] = 5.0
@@ -187,6 +199,85 @@ def test_an_episode_start_empties_the_map(name: str) -> None:
         full, _ = memory(x, memory.initial_state(2), starts, **side)
         fresh, _ = memory(x[3:], memory.initial_state(2), th.zeros(3, 2), **{k: v[3:] for k, v in side.items()})
     assert th.allclose(full[3:], fresh, atol=1e-6)
+
+
+FUSED_SMALL = dict(SMALL, read_channels=3)  # read channels != map channels: layouts cannot be confused
+FUSED = {
+    "gru-7x7": dict(write="gru"),  # odd sides: the last conv taps read the pad row
+    "plain-downsampled-4x4": dict(write="plain", map_size=4),
+    "gru-8x6": dict(write="gru", map_size=(8, 6)),
+}
+
+
+@pytest.mark.parametrize("name", list(FUSED))
+def test_the_fused_recurrence_equals_the_step_loop_with_its_gradients(name: str) -> None:
+    th.manual_seed(0)
+    memory = NeuralMapMemory(5, observation_space=signal_space(), **FUSED_SMALL, **FUSED[name])
+    assert memory.fused
+    generator = th.Generator().manual_seed(7)
+    n_steps, batch = 12, 3
+    side = random_side_inputs(n_steps, batch, generator)
+    starts = random_episode_starts(n_steps, batch, 0.2, generator)
+    starts[5, 1] = 1.0  # a reset inside the chunk, whatever the draw
+    x = th.randn(n_steps, batch, 5, generator=generator, requires_grad=True)
+    map0 = th.randn(batch, 4, *memory.map_shape, generator=generator, requires_grad=True)
+    grad_y = th.randn(n_steps, batch, memory.output_dim, generator=generator)
+    grad_map = th.randn(map0.shape, generator=generator)
+    results = []
+    for run in (memory._run_fused, memory._run_steps):
+        y, state, _ = run(x, {"map": map0}, starts, side, False)
+        loss = (y * grad_y).sum() + (state["map"] * grad_map).sum()
+        results.append([y, state["map"], *th.autograd.grad(loss, [x, map0, *memory.parameters()])])
+    names = ["output", "final map", "x", "map0"] + [name for name, _ in memory.named_parameters()]
+    errors = {key: float((a - b).detach().abs().max()) for key, a, b in zip(names, *results, strict=True)}
+    assert max(errors.values()) < 1e-5, errors
+
+
+@pytest.mark.parametrize("write", WRITES)
+def test_the_fused_backward_passes_gradcheck(write: str) -> None:
+    th.manual_seed(0)
+    memory = NeuralMapMemory(2, observation_space=signal_space(3), channels=2, state_dim=3, read_channels=2, write=write)
+    memory.double()
+    generator = th.Generator().manual_seed(8)
+    n_steps, batch = 4, 2
+    side = {"position": th.randint(0, 3, (n_steps, batch, 2), generator=generator).double()}
+    starts = th.zeros(n_steps, batch, dtype=th.float64)
+    starts[2, 0] = 1.0
+    x = th.randn(n_steps, batch, 2, generator=generator, dtype=th.float64, requires_grad=True)
+    map0 = th.randn(batch, 2, 3, 3, generator=generator, dtype=th.float64, requires_grad=True)
+    names = [name for name, _ in memory.named_parameters()]
+
+    def run(x: th.Tensor, map0: th.Tensor, *parameters: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        y, state = th.func.functional_call(memory, dict(zip(names, parameters, strict=True)), (x, {"map": map0}, starts), side)
+        return y, state["map"]
+
+    parameters = [p.detach().clone().requires_grad_() for p in memory.parameters()]
+    assert th.autograd.gradcheck(run, (x, map0, *parameters))
+
+
+@pytest.mark.parametrize("name", list(MEMORIES))
+def test_an_acting_step_makes_no_host_sync(name: str) -> None:
+    # Meta tensors have no data: any read of a value on the host (bool(), .item(), .tolist()) raises.
+    memory = make_memory(name).to("meta")
+    side = {key: value[:1].to("meta") for key, value in random_side_inputs(1, 2, th.Generator()).items()}
+    with th.no_grad():
+        y, _ = memory(
+            th.zeros(1, 2, 5, device="meta"),
+            memory.initial_state(2, "meta"),
+            th.zeros(1, 2, device="meta"),
+            **{key: side[key] for key in memory.side_inputs},
+        )
+    assert y.shape == (1, 2, memory.output_dim)
+
+
+@pytest.mark.parametrize("name", list(MEMORIES))
+def test_map_constants_are_buffers_outside_saved_models(name: str) -> None:
+    # Buffers follow .to(device) instead of being built on every step; non-persistent ones keep the
+    # state dict (and model files saved before them) unchanged.
+    memory = make_memory(name)
+    buffers = {key for key, _ in memory.named_buffers()}
+    assert "map_limit" in buffers and ("centre" in buffers) == isinstance(memory, EgoNeuralMapMemory)
+    assert not buffers & set(memory.state_dict())
 
 
 def test_trace_returns_attention_and_written_cells() -> None:
