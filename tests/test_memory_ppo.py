@@ -362,5 +362,5 @@ def test_conflicting_critic_options_raise_value_error() -> None:
 
 
 def test_unknown_memory_option_raises_value_error() -> None:
-    with pytest.raises(ValueError, match="does not take .proj_size. in lstm_kwargs"):
+    with pytest.raises(ValueError, match=r"does not take \['proj_size'\] in lstm_kwargs"):
         small_model("MlpGruPolicy", cue_env(), policy_kwargs=dict(lstm_kwargs=dict(proj_size=4)))
