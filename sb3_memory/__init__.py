@@ -33,7 +33,7 @@ if TYPE_CHECKING:
         NeuralMapPolicy,
     )
     from sb3_memory.ppo import MemoryPPO
-    from sb3_memory.tasks import HighwayTasks, MetaWorldTasks, TaskDistribution, TaskEnvTasks
+    from sb3_memory.tasks import HighwayTasks, MetaWorldTasks, SeedTasks, TaskDistribution, TaskEnvTasks
     from sb3_memory.wrappers import MetaEpisode, OdometryNoise
 
 __version__ = "0.1.0"
@@ -60,7 +60,7 @@ _NAMES_BY_MODULE = {
         "NeuralMapPolicy",
     ),
     "sb3_memory.ppo": ("MemoryPPO",),
-    "sb3_memory.tasks": ("HighwayTasks", "MetaWorldTasks", "TaskDistribution", "TaskEnvTasks"),
+    "sb3_memory.tasks": ("HighwayTasks", "MetaWorldTasks", "SeedTasks", "TaskDistribution", "TaskEnvTasks"),
     "sb3_memory.wrappers": ("MetaEpisode", "OdometryNoise"),
 }
 _EXPORTS = {"envs": "sb3_memory.envs"} | {name: module for module, names in _NAMES_BY_MODULE.items() for name in names}
@@ -91,6 +91,7 @@ __all__ = [
     "NeuralMapMemory",
     "NeuralMapPolicy",
     "OdometryNoise",
+    "SeedTasks",
     "TaskDistribution",
     "TaskEnvTasks",
     "__version__",
