@@ -53,7 +53,7 @@ from sb3_memory.memory.neural_map_ops import (
     read_cells,
     write_cells,
 )
-from sb3_memory.memory.neural_map_recurrence import fused_weights, im2col_index, neural_map_recurrence
+from sb3_memory.memory.neural_map_recurrence import fused_weights, im2col_index, neural_map_recurrence, tap_outputs
 from sb3_memory.observation_keys import EGO_MOTION_KEY, HEADING_KEY, HEADING_STEPS, POSITION_KEY
 
 WRITES = ("gru", "plain")
@@ -101,6 +101,7 @@ class NeuralMapMemory(Memory):
     cells_per_map_cell: th.Tensor  # the maze cells per map cell along rows and columns, [2]
     map_limit: th.Tensor  # the last map row and column, [2] (int64)
     im2col: th.Tensor  # the fused read's conv taps (im2col_index), [L * 9] (int64)
+    conv_taps: th.Tensor  # and their inverse (tap_outputs), [H * W, 9] (int64)
 
     def __init__(
         self,
@@ -141,6 +142,7 @@ class NeuralMapMemory(Memory):
         self.fused = self.fused_recurrence and not controller and int(read_layers) == 1
         if self.fused:
             self.register_buffer("im2col", im2col_index(self.map_shape), persistent=False)
+            self.register_buffer("conv_taps", tap_outputs(self.map_shape), persistent=False)
 
     # --- what differs between the allocentric and the ego-centric map ---------------------------
 
@@ -231,6 +233,7 @@ class NeuralMapMemory(Memory):
             1.0 - starts,
             cells[..., 0] * self.map_shape[1] + cells[..., 1],
             self.im2col,
+            self.conv_taps,
             s_all,
             maps.flatten(2).transpose(1, 2),  # channels-last [B, H * W, C]
             weights,

@@ -6,11 +6,17 @@ cost of every tensor op, not arithmetic: the step-by-step autograd loop records 
 per step, and oneDNN's ``conv2d`` alone costs 100-400 us forward + backward per call at these sizes
 (profiled on one CPU thread). This module runs the same equations (those of
 :class:`~sb3_memory.memory.neural_map.NeuralMapMemory` without a controller, one read layer) with
-about 17 ops per step forward and 18 backward:
+about 17 ops per step forward and 20 backward, none of them over the whole map but the context read:
 
-* the map is kept channels-last with one zero pad row, ``[B, H * W + 1, C]``: the read's
-  convolution (3 x 3, stride 2, padding 1) is then one row gather (im2col, out-of-map taps read the
-  pad row) and one matmul, and the context read, the cell read and the write are row operations;
+* **incremental read**: a write changes one cell, so the read's conv output (3 x 3, stride 2,
+  padding 1: at most four outputs see a cell) is computed in full once per chunk and then updated
+  by each tap's weights times the written cell's change (one matmul and one ``index_add`` of nine
+  rows per map); its backward pass carries the conv output's gradient instead of sending every
+  step's read back to the whole map (measured, one thread: a chunk's forward + backward in
+  0.87x the time of an im2col conv at every step for 8 x 8 maps, 0.51-0.68x for 15 x 15);
+* the map is kept channels-last with one zero pad row, ``[B, H * W + 1, C]``: the first conv is one
+  row gather (im2col, out-of-map taps read the pad row) and one matmul, and the context read, the
+  cell read and the write are row operations;
 * everything that does not depend on the previous step is done for all steps at once outside the
   loops: the embedding's projections (left to autograd by the caller), the gate derivatives, and
   every weight gradient (one matmul over ``T * B`` rows each, from buffers kept by the forward pass);
@@ -19,7 +25,7 @@ about 17 ops per step forward and 18 backward:
 
 The backward pass carries ``dM``, the gradient of the map after a step's write. At step ``t`` the
 written cell passes its gradient to ``w_t`` and is then replaced by the gradient of the cell read
-(the write overwrote the old value); the context read, the conv read and the reset add theirs.
+(the write overwrote the old value); the context read and the reset add theirs.
 
 Weights arrive in the loop's layouts (see :func:`fused_weights`), computed from the module's
 parameters with autograd, so the parameters, their names and saved models are those of the module.
@@ -47,6 +53,22 @@ def im2col_index(map_shape: tuple[int, int], device: th.device | str = "cpu") ->
     rows, cols = out_rows + taps.view(1, 1, 3, 1), out_cols + taps.view(1, 1, 1, 3)
     inside = (rows >= 0) & (rows < height) & (cols >= 0) & (cols < width)
     return th.where(inside, rows * width + cols, th.full_like(rows * cols, height * width)).flatten()
+
+
+def tap_outputs(map_shape: tuple[int, int], device: th.device | str = "cpu") -> th.Tensor:
+    """The inverse of :func:`im2col_index`: per map cell and tap, the conv output reading the cell through the tap.
+
+    :param map_shape: ``(H, W)``.
+    :return: ``[H * W, 9]`` int64, the output ``0 .. L - 1``, or ``L`` where no output reads the
+        cell through that tap (at most four taps of a stride-2 convolution see a cell).
+    """
+    index = im2col_index(map_shape, device).view(-1, 9)
+    outputs = index.shape[0]
+    table = th.full((map_shape[0] * map_shape[1] + 1, 9), outputs, dtype=th.long, device=device)
+    # For one tap, distinct outputs read distinct cells: the assignment has no collisions but in
+    # the pad row, which is dropped.
+    table[index, th.arange(9, device=device)] = th.arange(outputs, device=device).view(-1, 1).expand(-1, 9)
+    return table[:-1]
 
 
 def fused_weights(read: Any, query: Any, writer: Any, state_dim: int, gru: bool) -> dict[str, th.Tensor]:
@@ -94,71 +116,82 @@ def _forward(
     reset_steps: list[bool],
     keep: th.Tensor,
     flat: th.Tensor,
+    gather: th.Tensor,
     index: th.Tensor,
     qs: th.Tensor,
     map0: th.Tensor,
     read: tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor, th.Tensor],
     write: tuple[th.Tensor, ...],
-    save: bool,
 ) -> dict[str, th.Tensor]:
     """The recurrence without autograd; returns the outputs and every buffer the backward pass reads.
 
-    Arguments as :class:`_Recurrence`; ``save=False`` reuses one im2col buffer for all steps.
+    Arguments as :class:`_Recurrence`.
     """
     n_steps, batch, channels = qs.shape
     cells = map0.shape[1]
     rows = cells + 1
-    taps = index.numel()
     wc, bc, wl, bl, wq = read
     hidden = wc.shape[1]
+    outputs = index.numel() // 9
     width_x = (4 if gru else 3) * channels
-    new = dict(dtype=qs.dtype, device=qs.device)
-    maps = th.empty(n_steps + 1, batch, rows, channels, **new)
+    maps = qs.new_empty((n_steps + 1, batch, rows, channels))
     maps[:, :, cells].zero_()
     maps[0, :, :cells].copy_(map0)
-    cols = th.empty(n_steps if save else 1, batch, taps, channels, **new)
-    feat = th.empty(n_steps, batch, taps // 9 * hidden, **new)
-    x_all = th.empty(n_steps, batch, width_x, **new)
-    q_all = th.empty(n_steps, batch, channels, **new)
-    alpha = th.empty(n_steps, batch, cells, 1, **new)
-    w_all = th.empty(n_steps, batch, channels, **new)
-    logits = th.empty(batch, cells, 1, **new)
+    if reset_steps[0]:
+        maps[0].mul_(keep[0].view(batch, 1, 1))
+    # The conv output before its ReLU, [B * L + 1, hidden]: computed in full for the map before
+    # step 0, then updated in the rows that a write changes; the last row takes the updates of taps
+    # that fall outside the map.
+    conv = qs.new_zeros((batch * outputs + 1, hidden))
+    conv_main = conv[:-1].view(batch, outputs * hidden)
+    cols0 = th.index_select(maps[0], 1, index)  # im2col, [B, 9 L, C]
+    th.addmm(bc, cols0.view(batch * outputs, 9 * channels), wc, out=conv[:-1])
+    taps_weight = wc.view(9, channels, hidden).transpose(0, 1).reshape(channels, 9 * hidden)  # [C, 9 hidden]
+    reset_bias = bc.repeat(outputs)  # the conv output of an empty map, [L * hidden]
+    feat = qs.new_empty((n_steps, batch, outputs * hidden))
+    x_all = qs.new_empty((n_steps, batch, width_x))
+    q_all = qs.new_empty((n_steps, batch, channels))
+    alpha = qs.new_empty((n_steps, batch, cells, 1))
+    w_all = qs.new_empty((n_steps, batch, channels))
+    delta = qs.new_zeros((n_steps, batch, channels))  # the last step's stays zero (no update after it)
+    update = qs.new_empty((batch * 9, hidden))
+    logits = qs.new_empty((batch, cells, 1))
     if gru:
         gs, hs, wg, wn = write
-        gates = th.empty(n_steps, batch, 2 * channels, **new)
-        candidate = th.empty(n_steps, batch, channels, **new)
+        gates = qs.new_empty((n_steps, batch, 2 * channels))
+        candidate = qs.new_empty((n_steps, batch, channels))
         wg_t, wn_t = wg.t(), wn.t()
         gate_r, gate_z = gates[..., :channels].unbind(0), gates[..., channels:].unbind(0)
         gate_steps, candidate_steps, gs_steps, hs_steps = gates.unbind(0), candidate.unbind(0), gs.unbind(0), hs.unbind(0)
     else:
         ps, w1, w2, b2 = write
-        net_hidden = th.empty(n_steps, batch, w1.shape[0], **new)
+        net_hidden = qs.new_empty((n_steps, batch, w1.shape[0]))
         w1_t, w2_t = w1.t(), w2.t()
         net_steps, ps_steps = net_hidden.unbind(0), ps.unbind(0)
     wl_t, wq_t = wl.t(), wq.t()
-    keep_maps = keep.view(n_steps, batch, 1, 1).unbind(0)
+    keep_maps, keep_rows = keep.view(n_steps, batch, 1, 1).unbind(0), keep.view(n_steps, batch, 1).unbind(0)
     map_steps, map_rows = maps.unbind(0), maps.view(n_steps + 1, batch * rows, channels).unbind(0)
     map_cells = maps[:, :, :cells].unbind(0)
-    col_steps, col_2d = cols.unbind(0), cols.view(cols.shape[0], batch * taps // 9, 9 * channels).unbind(0)
-    feat_rows, feat_2d = feat.unbind(0), feat.view(n_steps, -1, hidden).unbind(0)
+    feat_rows = feat.unbind(0)
     x_m, x_r = x_all[..., :channels].unbind(0), x_all[..., channels : 2 * channels].unbind(0)
     x_c_row = x_all[..., 2 * channels : 3 * channels].unsqueeze(2).unbind(0)  # [B, 1, C]
     x_in, x_cand = x_all[..., : 3 * channels].unbind(0), x_all[..., channels:].unbind(0)
     x_rm = x_all[..., 3 * channels :].unbind(0)
     q_steps, q_cols = q_all.unbind(0), q_all.unsqueeze(3).unbind(0)
     alpha_steps, alpha_rows = alpha.unbind(0), alpha.transpose(2, 3).unbind(0)
-    w_steps, qs_steps, flat_steps = w_all.unbind(0), qs.unbind(0), flat.unbind(0)
+    w_steps, delta_steps, qs_steps = w_all.unbind(0), delta.unbind(0), qs.unbind(0)
+    flat_steps, gather_steps = flat.unbind(0), gather.unbind(0)
+    update_rows = update.view(batch, 9 * hidden)
     for t in range(n_steps):
         if t > 0:
             map_steps[t].copy_(map_steps[t - 1])
             map_rows[t].index_copy_(0, flat_steps[t - 1], w_steps[t - 1])
-        if reset_steps[t]:
-            map_steps[t].mul_(keep_maps[t])
-        # Global read: im2col (one row gather), conv as one matmul, ReLU, linear layer.
-        col = col_steps[t if save else 0]
-        th.index_select(map_steps[t], 1, index, out=col)
-        th.addmm(bc, col_2d[t if save else 0], wc, out=feat_2d[t]).relu_()
-        th.addmm(bl, feat_rows[t], wl_t, out=x_r[t])
+            if reset_steps[t]:
+                map_steps[t].mul_(keep_maps[t])
+                # The conv output of an emptied map is the bias.
+                conv_main.mul_(keep_rows[t]).addcmul_(1 - keep_rows[t], reset_bias)
+        # Global read: ReLU of the conv output, linear layer.
+        th.addmm(bl, th.clamp_min(conv_main, 0, out=feat_rows[t]), wl_t, out=x_r[t])
         # Context read: the query's part on s is in qs.
         th.addmm(qs_steps[t], x_r[t], wq_t, out=q_steps[t])
         th.bmm(map_cells[t], q_cols[t], out=logits)
@@ -173,18 +206,23 @@ def _forward(
         else:
             th.addmm(ps_steps[t], x_in[t], w1_t, out=net_steps[t]).relu_()
             th.addmm(b2, net_steps[t], w2_t, out=w_steps[t])
+        if t < n_steps - 1:
+            # Incremental read: the write changes one cell by delta, so the conv output changes by
+            # each tap's weights times delta, at the (at most four) outputs that read the cell.
+            th.mm(th.sub(w_steps[t], x_m[t], out=delta_steps[t]), taps_weight, out=update_rows)
+            conv.index_add_(0, gather_steps[t], update)
     map_steps[n_steps].copy_(map_steps[n_steps - 1])
     map_rows[n_steps].index_copy_(0, flat_steps[n_steps - 1], w_steps[n_steps - 1])
     out = {
         "y": th.cat((x_all[..., channels : 3 * channels], w_all), dim=-1),
         "final": maps[n_steps, :, :cells].clone(),
         "maps": maps,
-        "cols": cols,
+        "cols0": cols0,
         "feat": feat,
         "x": x_all,
         "q": q_all,
         "alpha": alpha,
-        "w": w_all,
+        "delta": delta,
     }
     if gru:
         out.update(gates=gates, candidate=candidate)
@@ -196,11 +234,13 @@ def _forward(
 class _Recurrence(th.autograd.Function):
     """The recurrence over ``T`` steps with a hand-written backward pass through time.
 
-    Inputs (``T`` steps, ``B`` maps, ``C`` channels, ``P = H * W`` cells):
+    Inputs (``T`` steps, ``B`` maps, ``C`` channels, ``P = H * W`` cells, ``L`` conv outputs):
 
     * ``gru``: the write kind; ``reset_steps``: per step, whether any map is reset there;
     * ``keep`` ``[T, B]``: 0 where the map is emptied before the step; ``flat`` ``[T, B]``: the
-      written cell's row in the batch's flat rows, ``b * (P + 1) + cell``; ``index``: :func:`im2col_index`;
+      written cell's row in the batch's flat rows, ``b * (P + 1) + cell``; ``gather`` ``[T, B * 9]``:
+      per step, map and tap, the row ``b * L + output`` of the conv output that reads the written
+      cell through the tap, ``B * L`` where none does (:func:`tap_outputs`); ``index``: :func:`im2col_index`;
     * ``qs`` ``[T, B, C]``: the query's part on ``s`` (with its bias); ``map0`` ``[B, P, C]``;
     * read weights ``wc, bc, wl, bl, wq`` of :func:`fused_weights`;
     * the write: ``gs`` ``[T, B, 2C]``, ``hs`` ``[T, B, C]`` (the gates' and the candidate's parts
@@ -211,41 +251,47 @@ class _Recurrence(th.autograd.Function):
 
     @staticmethod
     def forward(ctx: Any, gru: bool, reset_steps: list[bool], *tensors: th.Tensor) -> tuple[th.Tensor, th.Tensor]:  # type: ignore[override]
-        keep, flat, index, qs, map0, *weights = tensors
-        out = _forward(gru, reset_steps, keep, flat, index, qs, map0, tuple(weights[:5]), tuple(weights[5:]), save=True)  # type: ignore[arg-type]
+        keep, flat, gather, index, qs, map0, *weights = tensors
+        out = _forward(gru, reset_steps, keep, flat, gather, index, qs, map0, tuple(weights[:5]), tuple(weights[5:]))  # type: ignore[arg-type]
         ctx.gru, ctx.reset_steps = gru, reset_steps
         write_saved = (out["gates"], out["candidate"]) if gru else (out["net_hidden"],)
-        buffers = (out[name] for name in ("maps", "cols", "feat", "x", "q", "alpha"))
-        ctx.save_for_backward(keep, flat, index, *buffers, *write_saved, *weights)
+        buffers = (out[name] for name in ("maps", "cols0", "feat", "x", "q", "alpha", "delta"))
+        ctx.save_for_backward(keep, flat, gather, index, *buffers, *write_saved, *weights)
         return out["y"], out["final"]
 
     @staticmethod
     @once_differentiable
     def backward(ctx: Any, grad_y: th.Tensor, grad_final: th.Tensor | None) -> tuple[th.Tensor | None, ...]:  # type: ignore[override]
         gru: bool = ctx.gru
+        reset_steps: list[bool] = ctx.reset_steps
         saved = ctx.saved_tensors
-        keep, flat, index, maps, cols, feat, x_all, q_all, alpha = saved[:9]
-        write_saved, weights = (saved[9:11], saved[11:]) if gru else (saved[9:10], saved[10:])
+        keep, flat, gather, index, maps, cols0, feat, x_all, q_all, alpha, delta = saved[:11]
+        write_saved, weights = (saved[11:13], saved[13:]) if gru else (saved[11:12], saved[12:])
         wc, _, wl, _, wq = weights[:5]
         n_steps, batch, channels = q_all.shape
         cells = alpha.shape[2]
-        rows, taps, hidden = cells + 1, index.numel(), wc.shape[1]
-        new = dict(dtype=q_all.dtype, device=q_all.device)
+        rows, outputs, hidden = cells + 1, index.numel() // 9, wc.shape[1]
 
-        d_map = th.zeros(batch, rows, channels, **new)
+        d_map = q_all.new_zeros((batch, rows, channels))
         if grad_final is not None:
             d_map[:, :cells] = grad_final
         d_map_rows, d_map_cells = d_map.view(batch * rows, channels), d_map[:, :cells]
+        # The gradient of the conv output before its ReLU, [B * L + 1, hidden] (the last row, where
+        # the updates outside the map went, stays zero).
+        d_conv = q_all.new_zeros((batch * outputs + 1, hidden))
+        d_conv_main = d_conv[:-1].view(batch, outputs * hidden)
+        d_conv_bias = q_all.new_zeros((hidden,))
+        taps_weight_t = wc.view(9, channels, hidden).transpose(0, 1).reshape(channels, 9 * hidden).t()  # [9 hidden, C]
+        d_update = q_all.new_zeros((n_steps, batch * 9, hidden))  # the conv output's gradient at each update
         # The gradient of X = (m, r, c) that comes from the outputs o_t = [r, c, w]; the loop adds the rest.
-        d_x_base = th.zeros(n_steps, batch, 3 * channels, **new)
+        d_x_base = q_all.new_zeros((n_steps, batch, 3 * channels))
         d_x_base[..., channels:] = grad_y[..., : 2 * channels]
-        d_x = th.empty(batch, 3 * channels, **new)
+        d_x = q_all.new_empty((batch, 3 * channels))
         d_x_m, d_x_r = d_x[:, :channels], d_x[:, channels : 2 * channels]
         d_x_c_col, d_x_c_row = d_x[:, 2 * channels :].unsqueeze(2), d_x[:, 2 * channels :].unsqueeze(1)
-        d_w, d_q, d_r = (th.empty(n_steps, batch, channels, **new) for _ in range(3))
+        d_w, d_q, d_r = (q_all.new_empty((n_steps, batch, channels)) for _ in range(3))
         d_feat = th.empty_like(feat)
-        d_cols = th.empty(batch * taps // 9, 9 * channels, **new)
-        d_alpha = th.empty(batch, cells, 1, **new)
+        d_alpha = q_all.new_empty((batch, cells, 1))
         relu_mask = (feat > 0).to(feat.dtype)
         x_m = x_all[..., :channels]
         if gru:
@@ -266,13 +312,13 @@ class _Recurrence(th.autograd.Function):
             reset_factor = x_m * reset * (1 - reset)
             # d_pre holds (reset gate, update gate, candidate, cell) gradients per step; one matmul
             # with this block matrix turns it into the gradient of X = (m, r, c).
-            d_pre = th.empty(n_steps, batch, 4, channels, **new)
-            zeros = th.zeros(channels, channels, **new)
+            d_pre = q_all.new_empty((n_steps, batch, 4, channels))
+            zeros = q_all.new_zeros((channels, channels))
             back = th.cat(
                 (
                     wg,
                     th.cat((zeros, wn[:, : 2 * channels]), dim=1),
-                    th.cat((th.eye(channels, **new), zeros, zeros), dim=1),
+                    th.cat((th.eye(channels, dtype=q_all.dtype, device=q_all.device), zeros, zeros), dim=1),
                 )
             )  # [4C, 3C]
             u = wn[:, 2 * channels :]
@@ -288,18 +334,22 @@ class _Recurrence(th.autograd.Function):
             net_mask = (net_hidden > 0).to(net_hidden.dtype).unbind(0)
             d_net_steps = d_net.unbind(0)
 
-        keep_maps = keep.view(n_steps, batch, 1, 1).unbind(0)
+        keep_maps, keep_rows = keep.view(n_steps, batch, 1, 1).unbind(0), keep.view(n_steps, batch, 1).unbind(0)
         map_cells = maps[:, :, :cells].unbind(0)
         alpha_steps, q_rows = alpha.unbind(0), q_all.unsqueeze(2).unbind(0)
         d_q_rows, d_w_steps, d_q_steps, d_r_steps = d_q.unsqueeze(2).unbind(0), d_w.unbind(0), d_q.unbind(0), d_r.unbind(0)
-        d_feat_steps, d_feat_2d, mask_steps = d_feat.unbind(0), d_feat.view(n_steps, -1, hidden).unbind(0), relu_mask.unbind(0)
+        d_feat_steps, mask_steps = d_feat.unbind(0), relu_mask.unbind(0)
         grad_w_steps, d_x_base_steps, flat_steps = grad_y[..., 2 * channels :].unbind(0), d_x_base.unbind(0), flat.unbind(0)
-        d_cols_3d = d_cols.view(batch, taps, channels)
-        wc_t = wc.t()
+        gather_steps, d_update_steps = gather.unbind(0), d_update.unbind(0)
+        d_update_rows = d_update.view(n_steps, batch, 9 * hidden).unbind(0)
         for t in range(n_steps - 1, -1, -1):
             # The written cell's gradient goes to w_t; the write replaced it, so the cell's
             # gradient before the write is only what the reads of step t give it (set below).
             th.index_select(d_map_rows, 0, flat_steps[t], out=d_w_steps[t]).add_(grad_w_steps[t])
+            if t < n_steps - 1:
+                # The later reads see the write through the conv output's update by delta = w - m.
+                th.index_select(d_conv, 0, gather_steps[t], out=d_update_steps[t])
+                d_w_steps[t].addmm_(d_update_rows[t], taps_weight_t)
             if gru:
                 th.mul(d_w_rows[t], factor_steps[t], out=pre_znm_steps[t])
                 d_reset_cell = th.mm(pre_n_steps[t], u)
@@ -309,30 +359,38 @@ class _Recurrence(th.autograd.Function):
             else:
                 th.mm(d_w_steps[t], w2, out=d_net_steps[t]).mul_(net_mask[t])
                 th.addmm(d_x_base_steps[t], d_net_steps[t], w1, out=d_x)
+            if t < n_steps - 1:
+                d_x_m.addmm_(d_update_rows[t], taps_weight_t, alpha=-1)
             d_map_rows.index_copy_(0, flat_steps[t], d_x_m)
             # Context read c = M^T alpha, alpha = softmax(M q).
             th.bmm(map_cells[t], d_x_c_col, out=d_alpha)
             d_logits = th._softmax_backward_data(d_alpha, alpha_steps[t], 1, d_alpha.dtype)
             th.bmm(d_logits.transpose(1, 2), map_cells[t], out=d_q_rows[t])
-            d_map_cells.baddbmm_(alpha_steps[t], d_x_c_row)
-            d_map_cells.baddbmm_(d_logits, q_rows[t])
+            # Two outer products, elementwise: baddbmm loops over the batch at these sizes.
+            d_map_cells.addcmul_(alpha_steps[t], d_x_c_row)
+            d_map_cells.addcmul_(d_logits, q_rows[t])
             th.addmm(d_x_r, d_q_steps[t], wq, out=d_r_steps[t])
-            # Global read: linear layer, ReLU, conv (matmul, then col2im as an index_add).
-            th.mm(d_r_steps[t], wl, out=d_feat_steps[t]).mul_(mask_steps[t])
-            th.mm(d_feat_2d[t], wc_t, out=d_cols)
-            d_map.index_add_(1, index, d_cols_3d)
-            if ctx.reset_steps[t]:
+            # Global read: linear layer, ReLU.
+            d_conv_main.addcmul_(th.mm(d_r_steps[t], wl, out=d_feat_steps[t]), mask_steps[t])
+            if t > 0 and reset_steps[t]:
                 d_map.mul_(keep_maps[t])
+                d_conv_bias.add_(((1 - keep_rows[t]) * d_conv_main).view(-1, hidden).sum(0))
+                d_conv_main.mul_(keep_rows[t])
+        # The conv output before step 0 is the full conv of the (reset) first map.
+        d_conv0 = d_conv[:-1]
+        d_map.index_add_(1, index, th.mm(d_conv0, wc.t()).view(batch, 9 * outputs, channels))
+        if reset_steps[0]:
+            d_map.mul_(keep_maps[0])
 
         def rows_of(tensor: th.Tensor, width: int) -> th.Tensor:
             return tensor.reshape(-1, width)
 
-        d_feat_rows = d_feat.view(-1, hidden)
+        d_taps = rows_of(delta, channels).t() @ rows_of(d_update, 9 * hidden)  # [C, 9 hidden]
         grads = [
             d_q,  # qs
             d_map[:, :cells].clone(),  # map0
-            rows_of(cols, 9 * channels).t() @ d_feat_rows,  # wc
-            d_feat_rows.sum(0),  # bc
+            rows_of(cols0, 9 * channels).t() @ d_conv0 + d_taps.view(channels, 9, hidden).transpose(0, 1).reshape(-1, hidden),
+            d_conv0.sum(0) + d_conv_bias,  # bc
             rows_of(d_r, channels).t() @ rows_of(feat, feat.shape[-1]),  # wl
             d_r.sum((0, 1)),  # bl
             rows_of(d_q, channels).t() @ rows_of(x_all[..., channels : 2 * channels], channels),  # wq
@@ -352,7 +410,7 @@ class _Recurrence(th.autograd.Function):
                 rows_of(d_w, channels).t() @ rows_of(net_hidden, net_hidden.shape[-1]),  # w2
                 d_w.sum((0, 1)),  # b2
             ]
-        return (None, None, None, None, None, *grads)
+        return (None, None, None, None, None, None, *grads)
 
 
 def neural_map_recurrence(
@@ -360,6 +418,7 @@ def neural_map_recurrence(
     keep: th.Tensor,
     cells: th.Tensor,
     index: th.Tensor,
+    taps: th.Tensor,
     s_all: th.Tensor,
     map0: th.Tensor,
     weights: dict[str, th.Tensor],
@@ -372,6 +431,7 @@ def neural_map_recurrence(
     :param keep: ``1 - episode_starts``, ``[T, B]``.
     :param cells: the written cell ``row * W + col`` per step and map, ``[T, B]`` (int64).
     :param index: :func:`im2col_index` of the map.
+    :param taps: :func:`tap_outputs` of the map.
     :param s_all: the embedding ``s_t`` ``[T, B, S]``.
     :param map0: the map before step 0, channels-last ``[B, P, C]``.
     :param weights: :func:`fused_weights`.
@@ -381,7 +441,11 @@ def neural_map_recurrence(
         weights ``[T, B, P]`` when ``trace`` (else None).
     """
     batch, cells_per_map, channels = map0.shape
-    flat = cells + th.arange(batch, device=cells.device) * (cells_per_map + 1)
+    envs = th.arange(batch, device=cells.device)
+    flat = cells + envs * (cells_per_map + 1)
+    outputs = index.numel() // 9
+    tap = taps[cells]  # [T, B, 9]
+    gather = th.where(tap < outputs, tap + envs.view(1, batch, 1) * outputs, batch * outputs).flatten(1)
     s_parts = th.nn.functional.linear(s_all, weights["s_weight"], weights["s_bias"])
     if gru:
         qs, gs, hs = s_parts.split((channels, 2 * channels, channels), dim=-1)
@@ -391,8 +455,8 @@ def neural_map_recurrence(
         write = (ps, weights["w1"], weights["w2"], weights["b2"])
     read = (weights["wc"], weights["bc"], weights["wl"], weights["bl"], weights["wq"])
     if th.is_grad_enabled() and not trace:
-        y, final = _Recurrence.apply(gru, reset_steps, keep, flat, index, qs, map0, *read, *write)
+        y, final = _Recurrence.apply(gru, reset_steps, keep, flat, gather, index, qs, map0, *read, *write)
         return y, final, None
     with th.no_grad():
-        out = _forward(gru, reset_steps, keep, flat, index, qs, map0, read, write, save=False)
+        out = _forward(gru, reset_steps, keep, flat, gather, index, qs, map0, read, write)
     return out["y"], out["final"], out["alpha"].squeeze(-1) if trace else None

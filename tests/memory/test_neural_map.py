@@ -15,6 +15,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from sb3_memory import MemoryPPO
 from sb3_memory.memory.neural_map import WRITES, EgoNeuralMapMemory, NeuralMapMemory
 from sb3_memory.memory.neural_map_ops import context_read, counter_transform, read_cells, write_cells
+from sb3_memory.memory.neural_map_recurrence import im2col_index, tap_outputs
 from sb3_memory.policies import MapInputExtractor
 from sb3_memory.testing import random_episode_starts, replay_errors, step_vs_chunk_error
 
@@ -231,6 +232,39 @@ def test_the_fused_recurrence_equals_the_step_loop_with_its_gradients(name: str)
     names = ["output", "final map", "x", "map0"] + [name for name, _ in memory.named_parameters()]
     errors = {key: float((a - b).detach().abs().max()) for key, a, b in zip(names, *results, strict=True)}
     assert max(errors.values()) < 1e-5, errors
+
+
+def test_tap_outputs_invert_the_im2col_index() -> None:
+    # A cell's rows of a stride-2 conv are the outputs whose 3 x 3 window holds it: 1 on even rows
+    # and columns, 2 on a mixed cell, 4 on odd ones (fewer at the last odd row of an even side).
+    for shape in ((7, 7), (8, 6)):
+        index, taps = im2col_index(shape).view(-1, 9), tap_outputs(shape)
+        outputs, cells = index.shape[0], shape[0] * shape[1]
+        for output in range(outputs):
+            for tap in range(9):
+                if index[output, tap] < cells:
+                    assert taps[index[output, tap], tap] == output
+        assert int((taps < outputs).sum()) == int((index < cells).sum())
+        assert taps[0].tolist().count(outputs) == 8 and taps[1 * shape[1] + 1].tolist().count(outputs) == 5
+
+
+def test_the_incremental_read_does_not_drift_over_a_long_chunk() -> None:
+    # The fused loop updates the conv output at the written cell instead of recomputing it: after
+    # 128 steps (and two resets) it must still equal the conv of the map.
+    th.manual_seed(0)
+    memory = NeuralMapMemory(5, observation_space=signal_space(15), channels=8, state_dim=8, read_channels=8)
+    generator = th.Generator().manual_seed(9)
+    n_steps, batch = 128, 2
+    side = {"position": th.randint(0, 15, (n_steps, batch, 2), generator=generator).float()}
+    starts = th.zeros(n_steps, batch)
+    starts[40, 0] = starts[90, 1] = 1.0
+    x = 3 * th.randn(n_steps, batch, 5, generator=generator)
+    state = {"map": th.randn(batch, 8, 15, 15, generator=generator)}
+    with th.no_grad():
+        fused, fused_state, _ = memory._run_fused(x, state, starts, side, False)
+        steps, steps_state, _ = memory._run_steps(x, state, starts, side, False)
+    assert float((fused - steps).abs().max()) < 1e-5
+    assert float((fused_state["map"] - steps_state["map"]).abs().max()) < 1e-5
 
 
 @pytest.mark.parametrize("write", WRITES)
