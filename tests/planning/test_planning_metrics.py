@@ -62,7 +62,7 @@ def uniform_random(optimal: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 @pytest.mark.parametrize("kernel", KERNELS)
-@pytest.mark.parametrize(("policy", "low", "high"), [(first_optimal, 100.0, 100.0), (uniform_random, 0.0, 40.0)])
+@pytest.mark.parametrize(("policy", "low", "high"), [(first_optimal, 100.0, 100.0), (uniform_random, 0.0, 20.0)])
 def test_the_optimal_policy_scores_100_and_a_random_one_far_less(
     kernel: str, policy: Callable[[np.ndarray, np.random.Generator], np.ndarray], low: float, high: float
 ) -> None:
