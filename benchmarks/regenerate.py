@@ -26,6 +26,7 @@ from result_tables.gtrxl_sample_efficiency import build_gtrxl_sample_efficiency
 from result_tables.neural_map_doom import build_neural_map_doom
 from result_tables.neural_map_goal_search import build_neural_map_goal_search
 from result_tables.neural_map_speed import build_neural_map_speed
+from result_tables.planning import build_planning
 from result_tables.ppo_throughput import build_ppo_throughput
 from result_tables.rl2_metaworld import build_rl2_metaworld
 
@@ -41,6 +42,7 @@ TABLES: dict[str, Callable[[Path, Path], list[Path]]] = {
     "neural_map_goal_search": build_neural_map_goal_search,
     "neural_map_speed": build_neural_map_speed,
     "neural_map_doom": build_neural_map_doom,
+    "planning": build_planning,
 }
 
 
