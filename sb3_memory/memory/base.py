@@ -85,6 +85,14 @@ class Memory(nn.Module):
         """
         raise NotImplementedError
 
+    def on_parameters_changed(self) -> None:
+        """Drop whatever the module caches from its parameters; called after they changed in place.
+
+        MemoryPPO calls it (through :func:`parameters_changed`) after every optimizer step; a memory
+        that caches values derived from its weights for acting (the GTrXL's relative keys) clears
+        them here. Call it after changing weights in place by other means. The default does nothing.
+        """
+
     def reset_state(self, state: State, episode_starts: th.Tensor) -> State:
         """Replace the state of every sequence whose ``episode_starts`` is 1 by the initial state.
 
@@ -94,6 +102,13 @@ class Memory(nn.Module):
         batch_size = episode_starts.shape[0]
         initial = self.initial_state(batch_size, episode_starts.device)
         return reset_where(state, initial, episode_starts)
+
+
+def parameters_changed(module: nn.Module) -> None:
+    """Call :meth:`Memory.on_parameters_changed` on every memory inside ``module`` (a policy, say)."""
+    for submodule in module.modules():
+        if isinstance(submodule, Memory):
+            submodule.on_parameters_changed()
 
 
 # --- state helpers: the only way MemoryPPO touches a state -------------------------------------

@@ -25,7 +25,7 @@ acting computed, whatever the chunk length (longer or shorter than ``mem_len``).
 
 State and caching
 -----------------
-The state is a dict, batch first:
+The state is a dict of plain tensors, batch first:
 
 * ``"kv"``: a tuple of one tensor per layer, ``[B, n_heads, mem_len, 2 * head_dim]``: per head the
   attention key (first ``head_dim`` channels) and value (last ``head_dim``) of each of the last
@@ -33,8 +33,8 @@ The state is a dict, batch first:
   ``W_V LN(M)`` of the memory ``M`` of layer inputs, for TrXL ``W_K M`` and ``W_V M``. One tensor per
   layer (not one ``[B, n_layers, ...]``): while acting each is a view of a buffer that the next
   step extends in place (:class:`_AppendBuffers`), so a step copies no memory;
-* ``"valid"``: ``[B, mem_len]``, 1 where a slot holds a step of the current episode (the same for
-  every layer). Float, because MemoryPPO's ``predict`` turns states into float32 tensors.
+* ``"valid"``: ``[B, mem_len]``, 1.0 where a slot holds a step of the current episode, else 0.0
+  (the same for every layer; a float, as it enters the additive attention mask as ``log(valid)``).
 
 Acting therefore costs one block pass over ``mem_len + 1`` positions per layer: the new step is
 normalised and projected, the memory is not (it is never re-normalised or re-projected). The
@@ -44,18 +44,24 @@ state, not recomputed from the layer inputs with the current weights: after an u
 them would make training see another policy than the one that acted (a break of replay
 consistency that tests on the first rollout do not show). So the layer inputs ``M`` themselves are
 not part of the state: they would only serve that recomputation, for a third more storage.
-While acting, ``R = W_R Phi`` is reused as long as ``W_R`` equals, value for value, the copy it was
-computed from (see :meth:`~sb3_memory.memory.gtrxl_attention.RelativeMultiHeadAttention.relative_keys`:
-fused optimizers change weights in place without bumping their version counters, so only a
-comparison tells that a cache went stale).
 
-Cost (one CPU thread, measured by ``benchmarks/gtrxl_latency.py`` and ``gtrxl_training.py``; see
+Without gradient, ``R = W_R Phi`` is computed once per layer and reused until the weights change:
+MemoryPPO calls :meth:`~sb3_memory.memory.base.Memory.on_parameters_changed` after every optimizer
+step, and ``load_state_dict`` calls it through a hook (after changing weights in place by other
+means, call it yourself). ``Phi`` covers the distances ``mem_len, ..., 0`` only, the ones a query
+reads, so acting and training use the same ``R``.
+
+Cost (one CPU thread; ``benchmarks/gtrxl_latency.py`` and ``gtrxl_training.py``, see
 ``benchmarks/results/gtrxl.md``): with the defaults, an acting step of a MemoryPPO policy with actor
 and critic GTrXLs costs about 5x that of an LSTM-128 policy at 8 envs, and training runs at about a
-fifth of MemoryPPO-LSTM's fps. Acting is bound by the count of small tensor ops (about 37 per block, 7
-per GRU gate); a ``cat`` of each layer's memory per step cost a fifth of a step until steps
-appended in place (:class:`_AppendBuffers`). Training is bound by the matmuls, 60% of whose FLOPs
-are the GRU gates'.
+quarter of MemoryPPO-LSTM's fps. Acting is bound by the count of small tensor ops (about 37 per
+block, 7 per GRU gate). Training is bound by the matmuls: per block, forward and backward over a
+``[T=64, B=2]`` chunk take about 4.5 ms, of which the two GRU gates 2 ms (four fifths of that their
+nine matmuls, 60% of the block's FLOPs), the attention 1.8 ms (its small batched matmuls run at a
+third of the speed of the dense ones) and the MLP 0.7 ms; the dense matmuls run at about 100
+GFLOP/s. A hand-written backward of the GRU gate, fused attention (``scaled_dot_product_attention``,
+with the position term as a mask) and ``torch.compile`` (two minutes to compile, 7% faster after)
+were measured and do not pay on CPU.
 
 Storage: ``2 * n_layers * mem_len * n_heads * head_dim + mem_len`` floats per env and memory; with
 the defaults 32,832 floats = 131 kB. MemoryPPO keeps states only at chunk starts, so a rollout
@@ -65,6 +71,7 @@ critic's own memory).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any, cast
 
@@ -120,23 +127,23 @@ class GTrXLBlock(nn.Module):
         memory: th.Tensor,
         r: th.Tensor,
         mask: th.Tensor,
-        extend: Callable[[th.Tensor, th.Tensor], th.Tensor] | None = None,
+        extend: Callable[[th.Tensor], th.Tensor] | None = None,
     ) -> tuple[th.Tensor, th.Tensor]:
         """One block over ``T`` new steps.
 
         :param e: layer inputs of the new steps ``[B, T, d_model]``.
         :param memory: keys and values of the memory slots ``[B, H, mem_len, 2 * d]`` (constants).
-        :param r: relative keys ``[H, d, mem_len + T]``.
+        :param r: relative keys of the distances ``mem_len, ..., 0``: ``[H, d, mem_len + 1]``.
         :param mask: ``[B, 1, T, mem_len + T]``, additive: 0 where a query reads a key, ``-inf`` where not.
-        :param extend: ``extend(memory, new)`` returns ``[memory, new]`` along the positions; a
-            ``cat`` by default (acting passes :meth:`_AppendBuffers.extend`, which avoids the copy).
+        :param extend: ``extend(new)`` returns ``[memory, new]`` along the positions; by default a
+            ``cat`` (acting passes :meth:`_Window.extend` of the layer, which avoids the copy).
         :return: the block's outputs ``[B, T, d_model]`` and the keys and values of all
             ``mem_len + T`` positions ``[B, H, mem_len + T, 2 * d]``.
         """
         # Functional calls on the modules' weights and direct forward() calls: at acting sizes
         # nn.Module.__call__ costs as much as a small tensor op, and a step makes dozens.
         q, kv = self.attention.project(self._norm(self.norm_1, e) if self.prenorm else e)
-        kv = th.cat((memory, kv), dim=2) if extend is None else extend(memory, kv)
+        kv = th.cat((memory, kv), dim=2) if extend is None else extend(kv)
         attended = self.attention.forward(q, kv, r, mask)
         if self.prenorm:
             # relu_ in place: the outputs of the linear layers are not needed by their backward.
@@ -148,57 +155,85 @@ class GTrXLBlock(nn.Module):
         return out, kv
 
 
+class _Window:
+    """The buffers of one run of acting calls, and the window of its newest state.
+
+    :param buffers: one buffer per layer ``[B, H, mem_len + SLACK, 2 d]``.
+    :param start: the window is ``[start, start + mem_len)`` of every buffer.
+    :param mem_len: the memory's length.
+    """
+
+    def __init__(self, buffers: tuple[th.Tensor, ...], start: int, mem_len: int) -> None:
+        self.buffers, self.start, self.mem_len = buffers, start, mem_len
+        #: The state's ``kv``: the very tensors handed out, so that a later call can tell them by ``is``.
+        self.views = tuple(buffer[:, :, start : start + mem_len] for buffer in buffers)
+
+    def continues(self, memory: tuple[th.Tensor, ...]) -> bool:
+        """Whether ``memory`` is this window's own state, with a free slot after it in every buffer."""
+        if len(memory) != len(self.views) or any(kv is not view for kv, view in zip(memory, self.views, strict=True)):
+            return False
+        if self.buffers[0].is_inference() and not th.is_inference_mode_enabled():
+            return False  # torch refuses in-place writes into inference tensors outside inference mode
+        return self.start + self.mem_len < self.buffers[0].shape[2]
+
+    def extend(self, layer: int, new: th.Tensor) -> th.Tensor:
+        """Write one step's keys and values ``new`` ``[B, H, 1, 2 d]`` after the window of ``layer``.
+
+        :return: the window and the new step, ``[B, H, mem_len + 1, 2 d]`` (a view of the buffer).
+        """
+        end = self.start + self.mem_len
+        buffer = self.buffers[layer]
+        buffer[:, :, end : end + 1] = new
+        return buffer[:, :, self.start : end + 1]
+
+
 class _AppendBuffers:
     """Acting without copying the memory: keys and values live in buffers with room to grow.
 
-    A step's state holds, per layer, a *view* ``buffer[:, :, o : o + mem_len]`` of a buffer
-    ``[B, H, mem_len + SLACK, 2 d]``. The next step writes its keys and values in place at slot
-    ``o + mem_len``, just after the window, attends over the view ``[o, o + mem_len + 1)`` and
-    returns the view ``[o + 1, o + mem_len + 1)`` as the new state: no copy of the memory, which
-    measured a fifth of an acting step as a ``cat`` at 8 envs and ``mem_len=64``. When the buffer is
-    full, the window moves to a new buffer (one copy every ``SLACK`` steps).
+    While acting, a state's ``kv`` are views ``buffer[:, :, o : o + mem_len]`` of one buffer per layer
+    ``[B, H, mem_len + SLACK, 2 d]``, which holds the steps of a run of acting calls, each written
+    once, in order. The memory remembers the newest window it handed out (:class:`_Window`). When an
+    acting call is given exactly that state (the same tensor objects, checked with ``is``), the step
+    writes its keys and values in place at slot ``o + mem_len``, which no state can see yet, attends
+    over ``[o, o + mem_len + 1)`` and returns the window ``[o + 1, o + mem_len + 1)``: no copy of the
+    memory. Any other state (an older one, the newest one a second time, a clone, one rebuilt from
+    numpy or taken from the rollout buffer) is first copied into new buffers, which become the
+    newest; so does a window whose buffers are full (one copy every ``SLACK`` steps).
 
-    States stay immutable: a slot is written once, only at the buffer's write cursor, and never
-    again, so no window any state can see ever changes. A state that is not the newest view of its
-    buffer (a fork: a second step from an older state), or any tensor that is not such a view
-    (states from ``predict``'s numpy arrays, from the rollout buffer, ...), is concatenated into a
-    new buffer instead.
+    No slot that a state can see is ever written again, so states stay immutable whoever keeps
+    them, and nothing is stored on the tensors: the state is plain views, the bookkeeping is here.
     """
 
     SLACK = 64
 
-    #: The attribute of a buffer tensor that holds its write cursor (the first slot not yet written);
-    #: on the tensor itself, so that it lives and dies with the buffer.
-    CURSOR = "_sb3_memory_append_cursor"
-
     def __init__(self, mem_len: int) -> None:
         self.mem_len = mem_len
+        self.newest: _Window | None = None
 
-    def _window_start(self, memory: th.Tensor) -> int | None:
-        """``o`` if ``memory`` is the newest window ``buffer[:, :, o : o + mem_len]`` of a buffer with room left."""
-        base = memory._base
-        cursor = getattr(base, self.CURSOR, None)
-        if cursor is None or base is None or memory.stride() != base.stride() or memory.shape[:2] != base.shape[:2]:
-            return None
-        start, rest = divmod(int(memory.storage_offset()) - int(base.storage_offset()), base.stride(2))
-        if rest != 0 or start + self.mem_len != cursor or cursor >= base.shape[2]:
-            return None
-        return start
+    def __getstate__(self) -> dict[str, Any]:
+        # A pickled or deep-copied memory starts without a window: no state of the copy is its view.
+        return {"mem_len": self.mem_len, "newest": None}
 
-    def extend(self, memory: th.Tensor, new: th.Tensor) -> th.Tensor:
-        """``[memory, new]`` ``[B, H, mem_len + 1, 2 d]`` as a view of a buffer (``new``: one step)."""
-        start = self._window_start(memory)
-        if start is None:
-            batch, heads, _, width = memory.shape
-            buffer = memory.new_empty(batch, heads, self.mem_len + self.SLACK, width)
-            buffer[:, :, : self.mem_len] = memory
-            start = 0
-        else:
-            buffer = cast(th.Tensor, memory._base)
-        end = start + self.mem_len
-        buffer[:, :, end : end + 1] = new
-        setattr(buffer, self.CURSOR, end + 1)
-        return buffer[:, :, start : end + 1]
+    def open(self, memory: tuple[th.Tensor, ...]) -> _Window:
+        """The window to extend by one step from the state ``memory`` (one ``[B, H, mem_len, 2 d]`` per layer)."""
+        newest = self.newest
+        if newest is not None and newest.continues(memory):
+            return newest
+        batch, heads, _, width = memory[0].shape
+        buffers = tuple(kv.new_empty(batch, heads, self.mem_len + self.SLACK, width) for kv in memory)
+        for buffer, kv in zip(buffers, memory, strict=True):
+            buffer[:, :, : self.mem_len] = kv
+        return _Window(buffers, 0, self.mem_len)
+
+    def close(self, window: _Window) -> tuple[th.Tensor, ...]:
+        """The state's ``kv`` after the step written by ``window.extend``; it becomes the newest window."""
+        self.newest = _Window(window.buffers, window.start + 1, self.mem_len)
+        return self.newest.views
+
+
+def _clear_caches_after_load(memory: GTrXLMemory, _incompatible_keys: Any) -> None:
+    """``load_state_dict`` post hook: new weights, so no cache of the old ones survives."""
+    memory.on_parameters_changed()
 
 
 class GTrXLMemory(Memory):
@@ -222,6 +257,9 @@ class GTrXLMemory(Memory):
     :param gate_bias: gated identity initialisation ``b_g`` (thesis §6.2.2; 2 as in the thesis
         ablation and RLlib).
     """
+
+    #: ``Phi`` of the distances ``mem_len, ..., 0``, ``[mem_len + 1, d_model]`` (a non-persistent buffer).
+    relative_encoding: th.Tensor
 
     def __init__(
         self,
@@ -273,8 +311,13 @@ class GTrXLMemory(Memory):
             GTrXLBlock(self.d_model, self.n_heads, self.head_dim, self.mlp_dim, variant, gating or "gru", self.gate_bias)
             for _ in range(self.n_layers)
         )
-        self._phi_cache: dict[tuple[int, str, th.dtype], th.Tensor] = {}
+        # Phi of the distances mem_len, ..., 0: every query reads keys at those distances only (the
+        # sliding window), acting and training alike. A constant: a buffer that follows .to(), kept
+        # out of saved models.
+        distances = th.arange(self.mem_len, -1, -1, dtype=th.float32)
+        self.register_buffer("relative_encoding", sinusoid_encoding(distances, self.d_model), persistent=False)
         self._append_buffers = _AppendBuffers(self.mem_len)
+        self.register_load_state_dict_post_hook(_clear_caches_after_load)
 
     def extra_repr(self) -> str:
         return (
@@ -290,14 +333,10 @@ class GTrXLMemory(Memory):
             "valid": th.zeros(batch_size, self.mem_len, device=device),
         }
 
-    def _phi(self, n_keys: int, device: th.device, dtype: th.dtype) -> th.Tensor:
-        """Sinusoid encoding of distances ``n_keys - 1, ..., 0``, ``[n_keys, d_model]`` (cached)."""
-        key = (n_keys, str(device), dtype)
-        phi = self._phi_cache.get(key)
-        if phi is None:
-            distances = th.arange(n_keys - 1, -1, -1, device=device, dtype=dtype)
-            phi = self._phi_cache[key] = sinusoid_encoding(distances, self.d_model)
-        return phi
+    def on_parameters_changed(self) -> None:
+        """Drop the relative keys ``R = W_R Phi`` cached for acting (see :meth:`Memory.on_parameters_changed`)."""
+        for block in cast(list[GTrXLBlock], self.blocks):
+            block.attention.clear_cache()
 
     def _check_inputs(self, x: th.Tensor, state: State, episode_starts: th.Tensor) -> dict[str, Any]:
         if x.dim() != 3 or x.shape[-1] != self.input_dim:
@@ -370,22 +409,26 @@ class GTrXLMemory(Memory):
         n_steps = x.shape[0]
         mask, new_valid = self._masks(memory["valid"].to(x.dtype), episode_starts.to(x.device))
         e = F.linear(x.transpose(0, 1), self.input_projection.weight, self.input_projection.bias)  # [B, T, d_model]
-        phi = self._phi(self.mem_len + n_steps, x.device, x.dtype)
-        new_kv = []
         # Acting: a step's keys and values are appended in place after the memory's window (no copy
         # of the memory per step); see _AppendBuffers. Training and other calls concatenate.
         acting = n_steps == 1 and return_state and not th.is_grad_enabled()
-        extend = self._append_buffers.extend if acting else None
-        for block, memory_kv in zip(cast(list[GTrXLBlock], self.blocks), memory["kv"], strict=True):
-            # SG(M): the memory is a constant of the chunk, whatever the caller's state tracks.
-            memory_kv = memory_kv if acting and memory_kv.dtype == x.dtype else memory_kv.detach().to(x.dtype)
-            e, kv = block.forward(e, memory_kv, block.attention.relative_keys(phi), mask, extend)
-            # A view of the last mem_len positions: the next step copies it once, in its cat.
-            new_kv.append(kv[:, :, n_steps:])
+        acting = acting and all(kv.dtype == x.dtype for kv in memory["kv"])
+        window = self._append_buffers.open(memory["kv"]) if acting else None
+        new_kv = []
+        for layer, (block, memory_kv) in enumerate(zip(cast(list[GTrXLBlock], self.blocks), memory["kv"], strict=True)):
+            r = block.attention.relative_keys(self.relative_encoding)
+            if window is None:
+                # SG(M): the memory is a constant of the chunk, whatever the caller's state tracks.
+                e, kv = block.forward(e, memory_kv.detach().to(x.dtype), r, mask)
+                # A view of the last mem_len positions: the next call copies it once, in its cat.
+                new_kv.append(kv[:, :, n_steps:])
+            else:
+                e, _ = block.forward(e, memory_kv, r, mask, functools.partial(window.extend, layer))
         y = e.transpose(0, 1)
         if not return_state:
             return y, None
-        return y, {"kv": tuple(new_kv), "valid": new_valid}
+        kv_state = tuple(new_kv) if window is None else self._append_buffers.close(window)
+        return y, {"kv": kv_state, "valid": new_valid}
 
 
 # --- the identity-map claim (thesis §6.4.5, Fig. 6.13) ----------------------------------------

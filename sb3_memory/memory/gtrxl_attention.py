@@ -30,22 +30,25 @@ def sinusoid_encoding(distances: th.Tensor, dim: int) -> th.Tensor:
     return th.cat((angles.sin(), angles.cos()), dim=-1)
 
 
-def relative_shift(x: th.Tensor) -> th.Tensor:
+def relative_shift(x: th.Tensor, n_keys: int | None = None) -> th.Tensor:
     """Transformer-XL's relative shift: from scores per (query, distance) to scores per (query, key).
 
-    With ``T`` queries that are the last ``T`` of ``K`` keys and column ``k`` of ``x`` holding
-    distance ``K - 1 - k``, the result holds at ``[..., i, j]`` the score of distance
-    ``K - T + i - j`` (query ``i`` to key ``j``), i.e. ``x[..., i, T - 1 - i + j]``, for every
-    ``j <= K - T + i``. Entries for ``j > K - T + i`` (future keys) are garbage: mask them.
+    With ``T`` queries that are the last ``T`` of ``K`` keys and column ``c`` of ``x`` holding
+    distance ``D - 1 - c`` (``D <= K`` distances), the result holds at ``[..., i, j]`` the score of
+    distance ``K - T + i - j`` (query ``i`` to key ``j``), i.e. ``x[..., i, D - 1 - (K - T + i - j)]``,
+    for every ``j`` with ``0 <= K - T + i - j < D``. Distances of ``D`` or more read 0, and entries
+    for ``j > K - T + i`` (future keys) are garbage: mask both.
 
-    :param x: ``[..., T, K]`` with ``K >= T``.
+    :param x: ``[..., T, D]``.
+    :param n_keys: ``K >= max(T, D)``; ``D`` by default.
     :return: ``[..., T, K]``.
     """
-    *batch, n_queries, n_keys = x.shape
-    # Pad one zero column in front, read the [T, K + 1] rows as [K + 1, T], drop the first row: the
-    # pad-and-reshape trick shifts row i left by T - 1 - i without a gather.
-    padded = th.cat((x.new_zeros(*batch, n_queries, 1), x), dim=-1)
-    padded = padded.view(*batch, n_keys + 1, n_queries)
+    *batch, n_queries, n_distances = x.shape
+    n_keys = n_distances if n_keys is None else n_keys
+    # Pad zero columns in front (the distances K - 1 .. D, plus one), read the [T, K + 1] rows as
+    # [K + 1, T], drop the first row: the pad-and-reshape trick shifts row i left by T - 1 - i
+    # without a gather.
+    padded = F.pad(x, (n_keys + 1 - n_distances, 0)).view(*batch, n_keys + 1, n_queries)
     return padded[..., 1:, :].reshape(*batch, n_queries, n_keys)
 
 
@@ -61,8 +64,7 @@ class RelativeMultiHeadAttention(nn.Module):
 
     Keys and values are kept together, head-major: ``kv`` of shape ``[B, H, K, 2 * d]`` holds a
     head's key in its first ``d`` and its value in its last ``d`` channels, so that a memory is
-    one tensor per layer, extended by one ``cat`` per step, and the attention matmuls read it without
-    a copy.
+    one tensor per layer and the attention matmuls read it without a copy.
 
     :param d_model: size of the embeddings.
     :param n_heads: number of heads ``H``.
@@ -81,35 +83,34 @@ class RelativeMultiHeadAttention(nn.Module):
         # The content bias u and the position bias v of Transformer-XL, stacked: q + [u, v] is one op.
         self.uv = nn.Parameter(th.zeros(2, n_heads, head_dim))
         self.scale = 1.0 / math.sqrt(head_dim)
-        # (W_R copy, Phi, R) of the last call without gradient; see relative_keys.
-        self._r_cache: tuple[th.Tensor, th.Tensor, th.Tensor] | None = None
+        # R of the current weights for calls without gradient; see relative_keys and clear_cache.
+        self._relative_keys_cache: th.Tensor | None = None
+
+    def clear_cache(self) -> None:
+        """Forget the cached ``R``: call it whenever the weights change in place.
+
+        :class:`~sb3_memory.memory.gtrxl.GTrXLMemory` calls it from
+        :meth:`~sb3_memory.memory.base.Memory.on_parameters_changed`: after every optimizer step of
+        MemoryPPO and after every ``load_state_dict``.
+        """
+        self._relative_keys_cache = None
 
     def relative_keys(self, phi: th.Tensor) -> th.Tensor:
-        """``R = W_R Phi`` per head, ``[H, d, K]`` (transposed for the matmul), from ``phi`` ``[K, d_model]``.
+        """``R = W_R Phi`` per head, ``[H, d, D]`` (transposed for the matmul), from ``phi`` ``[D, d_model]``.
 
-        Without gradient (acting) ``R`` is reused while ``W_R`` equals, value for value, the copy it
-        was computed from: a fused optimizer updates weights in place without bumping their version
-        counter, so only a comparison tells that a cache went stale (it costs about a third of the
-        matmul it saves).
+        Without gradient (acting, replay) ``R`` is computed once and reused until
+        :meth:`clear_cache`: ``phi`` is a constant of the owning memory, so ``R`` depends on ``W_R``
+        only. With gradient it is computed afresh (training needs its graph).
         """
-        weight = self.r_net.weight
         if th.is_grad_enabled():
             return self._relative_keys(phi)
-        cached = self._r_cache
-        if (
-            cached is not None
-            and cached[1] is phi
-            and cached[0].device == weight.device
-            and cached[0].dtype == weight.dtype
-            and th.equal(cached[0], weight)
-        ):
-            return cached[2]
-        r = self._relative_keys(phi)
-        self._r_cache = (weight.detach().clone(), phi, r)
-        return r
+        cached = self._relative_keys_cache
+        if cached is None or cached.device != phi.device or cached.dtype != phi.dtype or cached.shape[-1] != phi.shape[0]:
+            cached = self._relative_keys_cache = self._relative_keys(phi)
+        return cached
 
     def _relative_keys(self, phi: th.Tensor) -> th.Tensor:
-        return self.r_net(phi).view(phi.shape[0], self.n_heads, self.head_dim).permute(1, 2, 0)
+        return F.linear(phi, self.r_net.weight).view(phi.shape[0], self.n_heads, self.head_dim).permute(1, 2, 0)
 
     def project(self, e: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """Queries ``[B, T, H, d]`` and head-major keys / values ``[B, H, T, 2 * d]`` of ``e`` ``[B, T, d_model]``."""
@@ -127,7 +128,8 @@ class RelativeMultiHeadAttention(nn.Module):
 
         :param q: queries ``[B, T, H, d]`` (of the last ``T`` of the ``K`` positions).
         :param kv: keys and values ``[B, H, K, 2 * d]``.
-        :param r: relative keys ``[H, d, K]``, distances ``K - 1, ..., 0``.
+        :param r: relative keys ``[H, d, D]`` of distances ``D - 1, ..., 0`` (``D <= K``; a query's
+            keys at distance ``D`` or more must be masked).
         :param mask: ``[B, 1, T, K]`` additive mask: 0 where a query may read a key, ``-inf`` where not
             (never ``-inf`` for all keys of a query).
         :return: ``[B, T, d_model]``.
@@ -135,18 +137,23 @@ class RelativeMultiHeadAttention(nn.Module):
         batch, n_queries, heads, dim = q.shape
         n_keys = kv.shape[2]
         keys, values = kv.split(dim, dim=-1)
-        qu, qv = (q + self.uv.view(2, 1, 1, heads, dim)).unbind(0)  # q + u, q + v: [B, T, H, d]
-        content = qu.transpose(1, 2) @ keys.transpose(2, 3)  # [B, H, T, K]
-        # The position term per head as one [B * T, d] x [d, K] matmul: a batched matmul against R
+        # (q + u) / sqrt(d) and (q + v) / sqrt(d) in one op: scaling the T x d queries rather than
+        # the T x K scores saves a pass over the scores, forward and backward.
+        qu, qv = th.add(self.uv.view(2, 1, 1, heads, dim) * self.scale, q, alpha=self.scale).unbind(0)
+        # The position term per head as one [B * T, d] x [d, D] matmul: a batched matmul against R
         # broadcast over B would first copy R for every sequence.
         qv = qv.permute(2, 0, 1, 3).reshape(heads, batch * n_queries, dim)
-        position = (qv @ r).view(heads, batch, n_queries, n_keys).transpose(0, 1)  # [B, H, T, K] per distance
-        if n_queries > 1:  # for one query the shift is the identity
-            position = relative_shift(position)
-        # In place on the fresh matmul output (autograd needs neither operand of the sum); the mask
-        # is additive, log(1) = 0 and log(0) = -inf, so masked keys get a weight of exactly 0.
-        scores = content.add_(position).mul_(self.scale).add_(mask)
-        weights = th.softmax(scores, dim=-1)
+        position = (qv @ r).view(heads, batch, n_queries, -1).transpose(0, 1)  # [B, H, T, D] per distance
+        if n_queries > 1 or position.shape[-1] != n_keys:  # for one query over D = K distances it is the identity
+            position = relative_shift(position, n_keys)
+        # The mask is additive (log(1) = 0, log(0) = -inf: masked keys get a weight of exactly 0); the
+        # content term is added by the matmul itself.
+        scores = th.baddbmm(
+            (position + mask).reshape(batch * heads, n_queries, n_keys),
+            qu.transpose(1, 2).reshape(batch * heads, n_queries, dim),
+            keys.transpose(2, 3).reshape(batch * heads, dim, n_keys),
+        )
+        weights = th.softmax(scores.view(batch, heads, n_queries, n_keys), dim=-1)
         y = (weights @ values).transpose(1, 2).reshape(batch, n_queries, heads * dim)
         return F.linear(y, self.out.weight)
 

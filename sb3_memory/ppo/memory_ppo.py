@@ -20,7 +20,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import FloatSchedule, explained_variance, obs_as_tensor
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_memory.memory.base import index_state, state_batch_size
+from sb3_memory.memory.base import index_state, parameters_changed, state_batch_size
 from sb3_memory.policies import POLICY_ALIASES, MemoryActorCriticPolicy, MemoryStates
 from sb3_memory.ppo.buffers import MemoryDictRolloutBuffer, MemoryRolloutBuffer, MemoryRolloutSamples
 from sb3_memory.ppo.loss import PPOLoss, ppo_loss
@@ -415,6 +415,7 @@ class MemoryPPO(OnPolicyAlgorithm):
                 terms.loss.backward()
                 th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
                 self.policy.optimizer.step()
+                parameters_changed(self.policy)  # memories drop what they cached from the old weights
             self._n_updates += 1
             if not continue_training:
                 break

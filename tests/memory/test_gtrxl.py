@@ -72,6 +72,19 @@ def test_relative_shift_equals_naive_reference(n_queries: int, n_keys: int) -> N
             assert shifted[..., i, j].equal(x[..., i, n_keys - 1 - distance])
 
 
+@pytest.mark.parametrize(("n_queries", "n_distances", "n_keys"), [(1, 4, 4), (1, 3, 6), (5, 4, 9), (7, 8, 20)])
+def test_relative_shift_of_the_window_distances_only(n_queries: int, n_distances: int, n_keys: int) -> None:
+    """Scores of the distances 0..D-1 alone (the sliding window) land on the same keys; farther keys read 0."""
+    x = th.randn(2, 3, n_queries, n_distances)
+    shifted = relative_shift(x, n_keys)
+    assert shifted.shape == (2, 3, n_queries, n_keys)
+    for i in range(n_queries):
+        for j in range(n_keys - n_queries + i + 1):
+            distance = n_keys - n_queries + i - j
+            expected = x[..., i, n_distances - 1 - distance] if distance < n_distances else th.zeros(2, 3)
+            assert shifted[..., i, j].equal(expected)
+
+
 def test_softmax_is_scaled_by_the_head_size_and_heads_have_their_own_projections() -> None:
     memory = GTrXLMemory(3, d_model=16, n_heads=2, head_dim=8)
     attention = cast(GTrXLBlock, memory.blocks[0]).attention
@@ -371,6 +384,11 @@ def test_feed_forward_ppo_stays_at_chance_on_the_same_task() -> None:
 # --- acting appends in place (no copy of the memory per step) ------------------------------------
 
 
+def shares_buffer(a: th.Tensor, b: th.Tensor) -> bool:
+    """Whether two tensors are views of one buffer (the step wrote in place instead of copying)."""
+    return a.untyped_storage().data_ptr() == b.untyped_storage().data_ptr()
+
+
 def test_acting_appends_in_place_and_every_state_stays_unchanged() -> None:
     memory = small_memory(mem_len=5)
     generator = th.Generator().manual_seed(7)
@@ -391,7 +409,7 @@ def test_acting_appends_in_place_and_every_state_stays_unchanged() -> None:
     # No state ever changed after it was returned, though later steps wrote into the same buffers.
     assert all(th.equal(kv, copy) for step_state, copies in kept for kv, copy in zip(step_state["kv"], copies, strict=True))
     # Consecutive steps share one buffer: the step wrote in place instead of copying the memory.
-    assert kept[10][0]["kv"][0]._base is kept[11][0]["kv"][0]._base
+    assert shares_buffer(kept[10][0]["kv"][0], kept[11][0]["kv"][0])
 
 
 def test_two_steps_from_one_state_do_not_disturb_each_other() -> None:
@@ -407,4 +425,154 @@ def test_two_steps_from_one_state_do_not_disturb_each_other() -> None:
         y_a2, _ = memory(x_a, state, th.zeros(1, 2))
     assert all(th.equal(kv, copy) for kv, copy in zip(state_a["kv"], copy_a, strict=True))
     assert th.equal(y_a, y_a2) and not th.equal(y_a, y_b)
-    assert state_b["kv"][0]._base is not state_a["kv"][0]._base
+    assert not shares_buffer(state_b["kv"][0], state_a["kv"][0])
+
+
+COPIES: dict[str, Any] = {
+    "clone": lambda kv: kv.clone(),
+    "contiguous": lambda kv: kv.contiguous(),
+    "to-same-device": lambda kv: kv.to("cpu"),
+    "dtype-round-trip": lambda kv: kv.double().float(),
+    "numpy-round-trip": lambda kv: th.as_tensor(kv.numpy().copy()),
+}
+
+
+@pytest.mark.parametrize("copy", sorted(COPIES))
+def test_a_copied_state_acts_as_the_original_and_appending_resumes(copy: str) -> None:
+    """States are plain tensors: whatever made a copy of one, the copy acts exactly as the original,
+    costs one copy of the memory, and the steps after it append in place again."""
+    memory = small_memory(mem_len=4)
+    generator = th.Generator().manual_seed(9)
+    x = th.randn(4, 2, 3, generator=generator)
+    with th.no_grad():
+        _, state = memory(x[:1], warm_state(memory, 2, generator), th.zeros(1, 2))
+        copied = {"kv": tuple(COPIES[copy](kv) for kv in state["kv"]), "valid": COPIES[copy](state["valid"])}
+        assert all(vars(leaf) == {} for leaf in state_leaves(state))  # no bookkeeping on the tensors
+        original = [state]
+        for t in range(1, 4):
+            original.append(memory(x[t : t + 1], original[-1], th.zeros(1, 2))[1])
+        from_copy = [copied]
+        outputs_from_copy = []
+        for t in range(1, 4):
+            y, next_state = memory(x[t : t + 1], from_copy[-1], th.zeros(1, 2))
+            outputs_from_copy.append(y)
+            from_copy.append(next_state)
+        outputs = [memory(x[t : t + 1], original[t - 1], th.zeros(1, 2))[0] for t in range(1, 4)]
+    assert all(th.equal(a, b) for a, b in zip(outputs, outputs_from_copy, strict=True))
+    assert all(th.equal(a, b) for s, c in zip(original, from_copy, strict=True) for a, b in zip(s["kv"], c["kv"], strict=True))
+    assert shares_buffer(from_copy[2]["kv"][0], from_copy[3]["kv"][0])
+
+
+def test_acting_in_inference_mode_then_without_it() -> None:
+    """A state made under ``torch.inference_mode`` continues under ``no_grad`` (torch refuses in-place
+    writes into inference tensors there: the step copies instead)."""
+    memory = small_memory(mem_len=4)
+    x = th.randn(3, 2, 3)
+    with th.inference_mode():
+        _, state = memory(x[:1], memory.initial_state(2), th.zeros(1, 2))
+        _, state = memory(x[1:2], state, th.zeros(1, 2))
+    with th.no_grad():
+        y, _ = memory(x[2:], state, th.zeros(1, 2))
+        y_chunk, _ = memory(x, memory.initial_state(2), th.zeros(3, 2))
+    assert float((y[0] - y_chunk[2]).abs().max()) < 1e-5
+
+
+# --- the relative keys cached for acting ----------------------------------------------------------
+
+
+def acting_outputs(memory: GTrXLMemory, x: th.Tensor, state: Any) -> tuple[th.Tensor, th.Tensor]:
+    """One step from ``state`` as acting computes it (cached ``R``) and as training does (fresh ``R``).
+
+    ``state`` must hold valid slots: over an empty memory a query reads only itself, whatever ``R``.
+    """
+    starts = th.zeros(1, x.shape[1])
+    with th.no_grad():
+        acting, _ = memory(x, state, starts)
+    with th.enable_grad():
+        fresh, _ = memory(x, state, starts, return_state=False)
+    return acting, fresh.detach()
+
+
+def test_constants_are_buffers_kept_out_of_saved_models() -> None:
+    memory = small_memory(mem_len=4)
+    assert "relative_encoding" in dict(memory.named_buffers())
+    assert not any("relative_encoding" in key for key in memory.state_dict())
+    # A state dict of a model saved before the buffer existed holds the same keys: it loads strictly.
+    small_memory(mem_len=4).load_state_dict(memory.state_dict(), strict=True)
+    assert memory.double().relative_encoding.dtype == th.float64
+
+
+def test_load_state_dict_clears_the_cached_relative_keys() -> None:
+    memory, other = small_memory(mem_len=4), small_memory(mem_len=4, gate_bias=1.0)
+    with th.no_grad():
+        for parameter in other.parameters():
+            parameter.add_(0.1 * th.randn_like(parameter))
+    x, state = th.randn(1, 2, 3), warm_state(memory, 2, th.Generator().manual_seed(11))
+    acting_outputs(memory, x, state)  # fills the cache with the old weights' R
+    memory.load_state_dict(other.state_dict())
+    acting, fresh = acting_outputs(memory, x, state)
+    assert float((acting - fresh).abs().max()) < 1e-6
+    assert th.equal(acting, acting_outputs(other, x, state)[0])
+
+
+def test_acting_after_an_optimizer_step_uses_the_new_weights() -> None:
+    """MemoryPPO's update changes W_R in place; the next acting step must not reuse the old R."""
+    env = make_vec_env(CueRecall, n_envs=2, seed=0, env_kwargs=dict(delay=4))
+    model = tiny_model(env, 4, n_steps=16, batch_size=16, learning_rate=0.05)  # steps large enough to see
+    memory = cast(GTrXLMemory, model.policy.memory_actor)
+    generator = th.Generator().manual_seed(12)
+    x = th.randn(1, 2, memory.input_dim, generator=generator)
+    with th.no_grad():
+        state = memory(th.randn(3, 2, memory.input_dim, generator=generator), memory.initial_state(2), th.zeros(3, 2))[1]
+    before, _ = acting_outputs(memory, x, state)
+    model.learn(32)  # a rollout (acting fills the cache), then optimizer steps
+    acting, fresh = acting_outputs(memory, x, state)
+    assert not th.allclose(acting, before)
+    assert float((acting - fresh).abs().max()) < 1e-6
+
+
+def test_set_parameters_makes_a_model_act_as_the_other() -> None:
+    env = make_vec_env(CueRecall, n_envs=2, seed=0, env_kwargs=dict(delay=4))
+    model, other = tiny_model(env, 4, n_steps=16, batch_size=16), tiny_model(env, 4, n_steps=16, batch_size=16, seed=1)
+    other.learn(32)
+    obs = cast(np.ndarray, env.reset())
+    model.predict(obs, deterministic=True)  # fills the cache with the model's own weights
+    model.set_parameters(other.get_parameters())
+    state_model: Any = None
+    state_other: Any = None
+    for _ in range(3):
+        actions_model, state_model = model.predict(obs, state=state_model, deterministic=True)
+        actions_other, state_other = other.predict(obs, state=state_other, deterministic=True)
+        np.testing.assert_array_equal(actions_model, actions_other)
+        assert all(th.equal(a, b) for a, b in zip(state_leaves(state_model), state_leaves(state_other), strict=True))
+
+
+# --- on a GPU, where there is one ------------------------------------------------------------------
+
+needs_cuda = pytest.mark.skipif(not th.cuda.is_available(), reason="no CUDA device")
+
+
+@needs_cuda
+def test_step_by_step_equals_chunked_on_cuda_without_host_syncs() -> None:
+    memory = small_memory(mem_len=6).to("cuda")
+    generator = th.Generator().manual_seed(10)
+    x = th.randn(12, 4, 3, generator=generator).cuda()
+    starts = random_episode_starts(12, 4, 0.15, generator).cuda()
+    with th.no_grad():
+        chunk, _ = memory(x, memory.initial_state(4, "cuda"), starts)
+        state, outputs = memory.initial_state(4, "cuda"), []
+        th.cuda.set_sync_debug_mode("error")  # acting must not wait for the device
+        try:
+            for t in range(12):
+                y, state = memory(x[t : t + 1], state, starts[t : t + 1])
+                outputs.append(y)
+        finally:
+            th.cuda.set_sync_debug_mode("default")
+    assert float((th.cat(outputs) - chunk).abs().max()) < 1e-5
+
+
+@needs_cuda
+def test_replay_consistency_on_cuda() -> None:
+    env = make_vec_env(CueRecall, n_envs=3, seed=0, env_kwargs=dict(delay=4))
+    model = tiny_model(env, 3, device="cuda")
+    assert max(replay_errors(model)) < 1e-5
