@@ -20,8 +20,9 @@ about 17 ops per step forward and 20 backward, none of them over the whole map b
 * everything that does not depend on the previous step is done for all steps at once outside the
   loops: the embedding's projections (left to autograd by the caller), the gate derivatives, and
   every weight gradient (one matmul over ``T * B`` rows each, from buffers kept by the forward pass);
-* each buffer is allocated once per call and viewed per step through ``unbind`` (a view costs about
-  half an op at these sizes), and the ops write into those views (``out=``).
+* the ops write into per-step views of preallocated buffers (``out=``); buffers and views are built
+  once per problem size and reused by later calls of that size (a view costs about half an op at
+  these sizes: building them per call was a fifth of a training call's time).
 
 The backward pass carries ``dM``, the gradient of the map after a step's write. At step ``t`` the
 written cell passes its gradient to ``w_t`` and is then replaced by the gradient of the cell read
@@ -33,6 +34,7 @@ parameters with autograd, so the parameters, their names and saved models are th
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from typing import Any
 
 import torch as th
@@ -111,124 +113,376 @@ def fused_weights(read: Any, query: Any, writer: Any, state_dim: int, gru: bool)
     return weights
 
 
-def _forward(
-    gru: bool,
-    reset_steps: list[bool],
-    keep: th.Tensor,
-    flat: th.Tensor,
-    gather: th.Tensor,
-    index: th.Tensor,
-    qs: th.Tensor,
-    map0: th.Tensor,
-    read: tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor, th.Tensor],
-    write: tuple[th.Tensor, ...],
-) -> dict[str, th.Tensor]:
-    """The recurrence without autograd; returns the outputs and every buffer the backward pass reads.
+#: Workspaces of past calls, by problem size, for calls of the same size: a call's buffers and their
+#: per-step views (about 50 views per step, each costing about half an op) are built once, not per
+#: call. A workspace is held by one call at a time (a training call holds its forward workspace
+#: until autograd frees its graph), so nothing a caller or autograd holds is ever overwritten.
+_FREE: OrderedDict[tuple[Any, ...], list[Any]] = OrderedDict()
+_MAX_SIZES, _MAX_FREE_PER_SIZE = 8, 2
 
-    Arguments as :class:`_Recurrence`.
-    """
-    n_steps, batch, channels = qs.shape
-    cells = map0.shape[1]
-    rows = cells + 1
-    wc, bc, wl, bl, wq = read
-    hidden = wc.shape[1]
-    outputs = index.numel() // 9
-    width_x = (4 if gru else 3) * channels
-    maps = qs.new_empty((n_steps + 1, batch, rows, channels))
-    maps[:, :, cells].zero_()
-    maps[0, :, :cells].copy_(map0)
-    if reset_steps[0]:
-        maps[0].mul_(keep[0].view(batch, 1, 1))
-    # The conv output before its ReLU, [B * L + 1, hidden]: computed in full for the map before
-    # step 0, then updated in the rows that a write changes; the last row takes the updates of taps
-    # that fall outside the map.
-    conv = qs.new_zeros((batch * outputs + 1, hidden))
-    conv_main = conv[:-1].view(batch, outputs * hidden)
-    cols0 = th.index_select(maps[0], 1, index)  # im2col, [B, 9 L, C]
-    th.addmm(bc, cols0.view(batch * outputs, 9 * channels), wc, out=conv[:-1])
-    taps_weight = wc.view(9, channels, hidden).transpose(0, 1).reshape(channels, 9 * hidden)  # [C, 9 hidden]
-    reset_bias = bc.repeat(outputs)  # the conv output of an empty map, [L * hidden]
-    feat = qs.new_empty((n_steps, batch, outputs * hidden))
-    x_all = qs.new_empty((n_steps, batch, width_x))
-    q_all = qs.new_empty((n_steps, batch, channels))
-    alpha = qs.new_empty((n_steps, batch, cells, 1))
-    w_all = qs.new_empty((n_steps, batch, channels))
-    delta = qs.new_zeros((n_steps, batch, channels))  # the last step's stays zero (no update after it)
-    update = qs.new_empty((batch * 9, hidden))
-    logits = qs.new_empty((batch, cells, 1))
-    if gru:
-        gs, hs, wg, wn = write
-        gates = qs.new_empty((n_steps, batch, 2 * channels))
-        candidate = qs.new_empty((n_steps, batch, channels))
-        wg_t, wn_t = wg.t(), wn.t()
-        gate_r, gate_z = gates[..., :channels].unbind(0), gates[..., channels:].unbind(0)
-        gate_steps, candidate_steps, gs_steps, hs_steps = gates.unbind(0), candidate.unbind(0), gs.unbind(0), hs.unbind(0)
-    else:
-        ps, w1, w2, b2 = write
-        net_hidden = qs.new_empty((n_steps, batch, w1.shape[0]))
-        w1_t, w2_t = w1.t(), w2.t()
-        net_steps, ps_steps = net_hidden.unbind(0), ps.unbind(0)
-    wl_t, wq_t = wl.t(), wq.t()
-    keep_maps, keep_rows = keep.view(n_steps, batch, 1, 1).unbind(0), keep.view(n_steps, batch, 1).unbind(0)
-    map_steps, map_rows = maps.unbind(0), maps.view(n_steps + 1, batch * rows, channels).unbind(0)
-    map_cells = maps[:, :, :cells].unbind(0)
-    feat_rows = feat.unbind(0)
-    x_m, x_r = x_all[..., :channels].unbind(0), x_all[..., channels : 2 * channels].unbind(0)
-    x_c_row = x_all[..., 2 * channels : 3 * channels].unsqueeze(2).unbind(0)  # [B, 1, C]
-    x_in, x_cand = x_all[..., : 3 * channels].unbind(0), x_all[..., channels:].unbind(0)
-    x_rm = x_all[..., 3 * channels :].unbind(0)
-    q_steps, q_cols = q_all.unbind(0), q_all.unsqueeze(3).unbind(0)
-    alpha_steps, alpha_rows = alpha.unbind(0), alpha.transpose(2, 3).unbind(0)
-    w_steps, delta_steps, qs_steps = w_all.unbind(0), delta.unbind(0), qs.unbind(0)
-    flat_steps, gather_steps = flat.unbind(0), gather.unbind(0)
-    update_rows = update.view(batch, 9 * hidden)
-    for t in range(n_steps):
-        if t > 0:
-            map_steps[t].copy_(map_steps[t - 1])
-            map_rows[t].index_copy_(0, flat_steps[t - 1], w_steps[t - 1])
-            if reset_steps[t]:
-                map_steps[t].mul_(keep_maps[t])
-                # The conv output of an emptied map is the bias.
-                conv_main.mul_(keep_rows[t]).addcmul_(1 - keep_rows[t], reset_bias)
-        # Global read: ReLU of the conv output, linear layer.
-        th.addmm(bl, th.clamp_min(conv_main, 0, out=feat_rows[t]), wl_t, out=x_r[t])
-        # Context read: the query's part on s is in qs.
-        th.addmm(qs_steps[t], x_r[t], wq_t, out=q_steps[t])
-        th.bmm(map_cells[t], q_cols[t], out=logits)
-        th.softmax(logits, 1, out=alpha_steps[t])
-        th.bmm(alpha_rows[t], map_cells[t], out=x_c_row[t])
-        th.index_select(map_rows[t], 0, flat_steps[t], out=x_m[t])
-        if gru:
-            th.addmm(gs_steps[t], x_in[t], wg_t, out=gate_steps[t]).sigmoid_()
-            th.mul(gate_r[t], x_m[t], out=x_rm[t])
-            th.addmm(hs_steps[t], x_cand[t], wn_t, out=candidate_steps[t]).tanh_()
-            th.lerp(x_m[t], candidate_steps[t], gate_z[t], out=w_steps[t])
+
+def _acquire(space_class: type, *size: Any) -> Any:
+    """A free workspace of ``space_class`` for ``size``, or a new one."""
+    key = (space_class, *size)
+    free = _FREE.get(key)
+    if free:
+        _FREE.move_to_end(key)
+        return free.pop()
+    space = space_class(*size)
+    space.key = key
+    return space
+
+
+def _release(space: Any) -> None:
+    """Give a workspace back for the next call of its size."""
+    free = _FREE.setdefault(space.key, [])
+    _FREE.move_to_end(space.key)
+    if len(free) < _MAX_FREE_PER_SIZE:
+        free.append(space)
+    while len(_FREE) > _MAX_SIZES:
+        _FREE.popitem(last=False)
+
+
+class _Lease:
+    """Holds a forward workspace for a call's autograd graph; gives it back when the graph is freed."""
+
+    __slots__ = ("space",)
+
+    def __init__(self, space: Any) -> None:
+        self.space = space
+
+    def __del__(self, release: Any = _release) -> None:  # the default survives interpreter shutdown
+        release(self.space)
+
+
+class _Sizes:
+    """The sizes of one call: ``gru``, ``T``, ``B``, ``P`` cells, ``C`` channels, the read's
+    ``hidden`` channels, ``L`` conv outputs, the plain write's ``net`` units; dtype and device."""
+
+    def __init__(
+        self,
+        gru: bool,
+        n_steps: int,
+        batch: int,
+        cells: int,
+        channels: int,
+        hidden: int,
+        outputs: int,
+        net: int,
+        dtype: th.dtype,
+        device: th.device,
+    ) -> None:
+        self.gru, self.n_steps, self.batch, self.cells, self.channels = gru, n_steps, batch, cells, channels
+        self.hidden, self.outputs, self.net, self.dtype, self.device = hidden, outputs, net, dtype, device
+        self.s_width = 4 * channels if gru else channels + net
+        self.dims = (n_steps, batch, cells, channels, hidden, outputs)
+
+    def empty(self, *shape: int, dtype: th.dtype | None = None) -> th.Tensor:
+        return th.empty(shape, dtype=self.dtype if dtype is None else dtype, device=self.device)
+
+    def zeros(self, *shape: int) -> th.Tensor:
+        return th.zeros(shape, dtype=self.dtype, device=self.device)
+
+
+class _ForwardSpace(_Sizes):
+    """The forward pass's buffers (kept for the backward pass) and their per-step views."""
+
+    key: tuple[Any, ...]
+
+    def __init__(self, *size: Any) -> None:
+        super().__init__(*size)
+        n_steps, batch, cells, channels, hidden, outputs = self.dims
+        rows = cells + 1
+        # The call's inputs are copied in, so that their per-step views are made once too.
+        self.s = self.empty(n_steps, batch, self.s_width)
+        self.keep = self.empty(n_steps, batch)
+        self.flat = self.empty(n_steps, batch, dtype=th.long)
+        self.gather = self.empty(n_steps, batch * 9, dtype=th.long)
+        self.maps = self.zeros(n_steps + 1, batch, rows, channels)  # the pad rows stay zero
+        # The conv output before its ReLU, [B * L + 1, hidden]: computed in full for the map before
+        # step 0, then updated where a write changes it; the last row takes the updates of taps
+        # that fall outside the map.
+        self.conv = self.zeros(batch * outputs + 1, hidden)
+        self.cols0 = self.empty(batch, 9 * outputs, channels)
+        self.feat = self.empty(n_steps, batch, outputs * hidden)
+        self.x = self.empty(n_steps, batch, (4 if self.gru else 3) * channels)
+        self.q = self.empty(n_steps, batch, channels)
+        self.alpha = self.empty(n_steps, batch, cells, 1)
+        self.w = self.empty(n_steps, batch, channels)
+        self.delta = self.zeros(n_steps, batch, channels)  # the last step's stays zero (no update after it)
+        self.update = self.empty(batch * 9, hidden)
+        self.logits = self.empty(batch, cells, 1)
+        if self.gru:
+            self.gates = self.empty(n_steps, batch, 2 * channels)
+            self.candidate = self.empty(n_steps, batch, channels)
         else:
-            th.addmm(ps_steps[t], x_in[t], w1_t, out=net_steps[t]).relu_()
-            th.addmm(b2, net_steps[t], w2_t, out=w_steps[t])
-        if t < n_steps - 1:
-            # Incremental read: the write changes one cell by delta, so the conv output changes by
-            # each tap's weights times delta, at the (at most four) outputs that read the cell.
-            th.mm(th.sub(w_steps[t], x_m[t], out=delta_steps[t]), taps_weight, out=update_rows)
-            conv.index_add_(0, gather_steps[t], update)
-    map_steps[n_steps].copy_(map_steps[n_steps - 1])
-    map_rows[n_steps].index_copy_(0, flat_steps[n_steps - 1], w_steps[n_steps - 1])
-    out = {
-        "y": th.cat((x_all[..., channels : 3 * channels], w_all), dim=-1),
-        "final": maps[n_steps, :, :cells].clone(),
-        "maps": maps,
-        "cols0": cols0,
-        "feat": feat,
-        "x": x_all,
-        "q": q_all,
-        "alpha": alpha,
-        "delta": delta,
-    }
-    if gru:
-        out.update(gates=gates, candidate=candidate)
-    else:
-        out.update(net_hidden=net_hidden)
-    return out
+            self.net_hidden = self.empty(n_steps, batch, self.net)
+        # Per-step views.
+        s, x, c = self.s, self.x, channels
+        self.v_keep_maps = self.keep.view(n_steps, batch, 1, 1).unbind(0)
+        self.v_keep_rows = self.keep.view(n_steps, batch, 1).unbind(0)
+        self.v_flat, self.v_gather, self.v_qs = self.flat.unbind(0), self.gather.unbind(0), s[..., :c].unbind(0)
+        self.v_maps, self.v_map_rows = self.maps.unbind(0), self.maps.view(n_steps + 1, batch * rows, c).unbind(0)
+        self.v_map_cells = self.maps[:, :, :cells].unbind(0)
+        self.v_feat = self.feat.unbind(0)
+        self.v_x_m, self.v_x_r = x[..., :c].unbind(0), x[..., c : 2 * c].unbind(0)
+        self.v_x_c_row = x[..., 2 * c : 3 * c].unsqueeze(2).unbind(0)  # [B, 1, C]
+        self.v_x_in, self.v_x_cand, self.v_x_rm = x[..., : 3 * c].unbind(0), x[..., c:].unbind(0), x[..., 3 * c :].unbind(0)
+        self.v_q, self.v_q_cols, self.v_q_rows = self.q.unbind(0), self.q.unsqueeze(3).unbind(0), self.q.unsqueeze(2).unbind(0)
+        self.v_alpha, self.v_alpha_rows = self.alpha.unbind(0), self.alpha.transpose(2, 3).unbind(0)
+        self.v_w, self.v_delta = self.w.unbind(0), self.delta.unbind(0)
+        if self.gru:
+            self.v_gs, self.v_hs = s[..., c : 3 * c].unbind(0), s[..., 3 * c :].unbind(0)
+            self.v_gates, self.v_candidate = self.gates.unbind(0), self.candidate.unbind(0)
+            self.v_gate_r, self.v_gate_z = self.gates[..., :c].unbind(0), self.gates[..., c:].unbind(0)
+        else:
+            self.v_ps, self.v_net = s[..., c:].unbind(0), self.net_hidden.unbind(0)
+
+    def run(
+        self,
+        reset_steps: list[bool],
+        index: th.Tensor,
+        map0: th.Tensor,
+        read: tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor, th.Tensor],
+        write: tuple[th.Tensor, ...],
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """The recurrence without autograd, from the inputs already copied in; returns ``o`` and the final map (new tensors)."""
+        n_steps, batch, cells, channels, hidden, outputs = self.dims
+        wc, bc, wl, bl, wq = read
+        maps, conv = self.maps, self.conv
+        conv[-1].zero_()  # the row of the updates outside the map, never read
+        maps[0, :, :cells].copy_(map0)
+        if reset_steps[0]:
+            maps[0].mul_(self.v_keep_maps[0])
+        th.index_select(maps[0], 1, index, out=self.cols0)  # im2col of the first map
+        th.addmm(bc, self.cols0.view(batch * outputs, 9 * channels), wc, out=conv[:-1])
+        conv_main = conv[:-1].view(batch, outputs * hidden)
+        taps_weight = wc.view(9, channels, hidden).transpose(0, 1).reshape(channels, 9 * hidden)  # [C, 9 hidden]
+        reset_bias = bc.repeat(outputs)  # the conv output of an empty map, [L * hidden]
+        update_rows = self.update.view(batch, 9 * hidden)
+        if self.gru:
+            wg, wn = write
+            wg_t, wn_t = wg.t(), wn.t()
+            gs, hs, gates, candidate = self.v_gs, self.v_hs, self.v_gates, self.v_candidate
+            gate_r, gate_z = self.v_gate_r, self.v_gate_z
+        else:
+            w1, w2, b2 = write
+            w1_t, w2_t = w1.t(), w2.t()
+            ps, net = self.v_ps, self.v_net
+        wl_t, wq_t = wl.t(), wq.t()
+        keep_maps, keep_rows, flat, gather, qs = self.v_keep_maps, self.v_keep_rows, self.v_flat, self.v_gather, self.v_qs
+        map_steps, map_rows, map_cells, feat = self.v_maps, self.v_map_rows, self.v_map_cells, self.v_feat
+        x_m, x_r, x_c_row, x_in, x_cand, x_rm = self.v_x_m, self.v_x_r, self.v_x_c_row, self.v_x_in, self.v_x_cand, self.v_x_rm
+        q, q_cols, alpha, alpha_rows, w, delta = self.v_q, self.v_q_cols, self.v_alpha, self.v_alpha_rows, self.v_w, self.v_delta
+        logits, update = self.logits, self.update
+        for t in range(n_steps):
+            if t > 0:
+                map_steps[t].copy_(map_steps[t - 1])
+                map_rows[t].index_copy_(0, flat[t - 1], w[t - 1])
+                if reset_steps[t]:
+                    map_steps[t].mul_(keep_maps[t])
+                    # The conv output of an emptied map is the bias.
+                    conv_main.mul_(keep_rows[t]).addcmul_(1 - keep_rows[t], reset_bias)
+            # Global read: ReLU of the conv output, linear layer.
+            th.addmm(bl, th.clamp_min(conv_main, 0, out=feat[t]), wl_t, out=x_r[t])
+            # Context read: the query's part on s is in qs.
+            th.addmm(qs[t], x_r[t], wq_t, out=q[t])
+            th.bmm(map_cells[t], q_cols[t], out=logits)
+            th.softmax(logits, 1, out=alpha[t])
+            th.bmm(alpha_rows[t], map_cells[t], out=x_c_row[t])
+            th.index_select(map_rows[t], 0, flat[t], out=x_m[t])
+            if self.gru:
+                th.addmm(gs[t], x_in[t], wg_t, out=gates[t]).sigmoid_()
+                th.mul(gate_r[t], x_m[t], out=x_rm[t])
+                th.addmm(hs[t], x_cand[t], wn_t, out=candidate[t]).tanh_()
+                th.lerp(x_m[t], candidate[t], gate_z[t], out=w[t])
+            else:
+                th.addmm(ps[t], x_in[t], w1_t, out=net[t]).relu_()
+                th.addmm(b2, net[t], w2_t, out=w[t])
+            if t < n_steps - 1:
+                # Incremental read: the write changes one cell by delta, so the conv output changes by
+                # each tap's weights times delta, at the (at most four) outputs that read the cell.
+                th.mm(th.sub(w[t], x_m[t], out=delta[t]), taps_weight, out=update_rows)
+                conv.index_add_(0, gather[t], update)
+        map_steps[n_steps].copy_(map_steps[n_steps - 1])
+        map_rows[n_steps].index_copy_(0, flat[n_steps - 1], w[n_steps - 1])
+        y = th.cat((self.x[..., channels : 3 * channels], self.w), dim=-1)
+        return y, maps[n_steps, :, :cells].clone()
+
+
+class _BackwardSpace(_Sizes):
+    """The backward pass's buffers and their per-step views."""
+
+    key: tuple[Any, ...]
+
+    def __init__(self, *size: Any) -> None:
+        super().__init__(*size)
+        n_steps, batch, cells, channels, hidden, outputs = self.dims
+        c = channels
+        self.grad_y = self.empty(n_steps, batch, 3 * c)
+        self.d_map = self.empty(batch, cells + 1, c)
+        # The gradient of the conv output before its ReLU (its last row, where the updates outside
+        # the map went, stays zero) and of its bias through resets.
+        self.d_conv = self.empty(batch * outputs + 1, hidden)
+        self.d_conv_bias = self.empty(hidden)
+        self.d_update = self.zeros(n_steps, batch * 9, hidden)  # at each update; the last step's stays zero
+        self.d_x_base = self.zeros(n_steps, batch, 3 * c)  # the gradient of X = (m, r, c) from the outputs
+        self.d_x = self.empty(batch, 3 * c)
+        self.d_w, self.d_r = self.empty(n_steps, batch, c), self.empty(n_steps, batch, c)
+        self.d_feat, self.relu_mask = self.empty(n_steps, batch, outputs * hidden), self.empty(n_steps, batch, outputs * hidden)
+        self.d_alpha = self.empty(batch, cells, 1)
+        if self.gru:
+            # Per step the gradients of (query, reset gate, update gate, candidate, cell): the first
+            # four are those of s's parts, the last four go through one matmul to X.
+            self.d_pre = self.empty(n_steps, batch, 5, c)
+            self.factors = self.empty(n_steps, batch, 3, c)
+            self.reset_factor = self.empty(n_steps, batch, c)
+            self.d_q = self.d_pre[:, :, 0]
+        else:
+            self.d_q, self.d_net = self.empty(n_steps, batch, c), self.empty(n_steps, batch, self.net)
+            self.net_mask = self.empty(n_steps, batch, self.net)
+        self.v_grad_w = self.grad_y[..., 2 * c :].unbind(0)
+        self.v_d_x_base = self.d_x_base.unbind(0)
+        self.v_d_w, self.v_d_w_rows, self.v_d_r = self.d_w.unbind(0), self.d_w.unsqueeze(2).unbind(0), self.d_r.unbind(0)
+        self.v_d_q, self.v_d_q_rows = self.d_q.unbind(0), self.d_q.unsqueeze(2).unbind(0)
+        self.v_d_feat, self.v_mask = self.d_feat.unbind(0), self.relu_mask.unbind(0)
+        self.v_d_update, self.v_d_update_rows = self.d_update.unbind(0), self.d_update.view(n_steps, batch, 9 * hidden).unbind(0)
+        if self.gru:
+            d_pre = self.d_pre
+            self.v_pre_znm, self.v_pre_n = d_pre[:, :, 2:].unbind(0), d_pre[:, :, 3].unbind(0)
+            self.v_pre_r = d_pre[:, :, 1].unbind(0)
+            self.v_pre_m, self.v_pre_flat = d_pre[:, :, 4].unbind(0), d_pre[:, :, 1:].flatten(2).unbind(0)
+            self.v_factors, self.v_reset_factor = self.factors.unbind(0), self.reset_factor.unbind(0)
+        else:
+            self.v_d_net, self.v_net_mask = self.d_net.unbind(0), self.net_mask.unbind(0)
+
+    def run(
+        self,
+        fwd: _ForwardSpace,
+        reset_steps: list[bool],
+        index: th.Tensor,
+        grad_y: th.Tensor,
+        grad_final: th.Tensor | None,
+        read: tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor, th.Tensor],
+        write: tuple[th.Tensor, ...],
+    ) -> list[th.Tensor]:
+        """The backward pass through the ``T`` steps.
+
+        :return: the gradients of ``s_parts``, ``map0``, the read's and the write's weights.
+        """
+        n_steps, batch, cells, channels, hidden, outputs = self.dims
+        c = channels
+        wc, _, wl, _, wq = read
+        self.grad_y.copy_(grad_y)
+        self.d_x_base[..., c:].copy_(self.grad_y[..., : 2 * c])
+        d_map, d_conv, d_conv_bias = self.d_map.zero_(), self.d_conv.zero_(), self.d_conv_bias.zero_()
+        if grad_final is not None:
+            d_map[:, :cells] = grad_final
+        d_map_rows, d_map_cells = d_map.view(batch * (cells + 1), c), d_map[:, :cells]
+        d_conv_main = d_conv[:-1].view(batch, outputs * hidden)
+        th.sign(fwd.feat, out=self.relu_mask)  # feat >= 0: its sign is the ReLU's derivative
+        taps_weight_t = wc.view(9, c, hidden).transpose(0, 1).reshape(c, 9 * hidden).t()  # [9 hidden, C]
+        x_m = fwd.x[..., :c]
+        if self.gru:
+            wg, wn = write
+            reset, update, candidate = fwd.gates[..., :c], fwd.gates[..., c:], fwd.candidate
+            # dw times these gives the gradients of the update gate's and the candidate's
+            # pre-activations and of the cell through the interpolation; their derivatives are
+            # known from the forward pass, so they are computed for all steps at once.
+            a_z, a_n, one_minus_z = self.factors.unbind(2)
+            th.neg(update, out=one_minus_z).add_(1)
+            th.sub(candidate, x_m, out=a_z).mul_(update).mul_(one_minus_z)
+            th.mul(candidate, candidate, out=a_n).neg_().add_(1).mul_(update)
+            th.neg(reset, out=self.reset_factor).add_(1).mul_(reset).mul_(x_m)
+            zeros = wn.new_zeros((c, c))
+            back = th.cat(
+                (
+                    wg,
+                    th.cat((zeros, wn[:, : 2 * c]), dim=1),
+                    th.cat((th.eye(c, dtype=wg.dtype, device=wg.device), zeros, zeros), dim=1),
+                )
+            )  # [4C, 3C]: (reset gate, update gate, candidate, cell) to X = (m, r, c)
+            u = wn[:, 2 * c :]
+            pre_znm, pre_n, pre_r, pre_m, pre_flat = self.v_pre_znm, self.v_pre_n, self.v_pre_r, self.v_pre_m, self.v_pre_flat
+            factors, reset_factor, d_w_rows, reset_t = self.v_factors, self.v_reset_factor, self.v_d_w_rows, fwd.v_gate_r
+        else:
+            w1, w2, _ = write
+            th.sign(fwd.net_hidden, out=self.net_mask)
+            d_net, net_mask = self.v_d_net, self.v_net_mask
+        d_x, d_alpha = self.d_x, self.d_alpha
+        d_x_m, d_x_r = d_x[:, :c], d_x[:, c : 2 * c]
+        d_x_c_col, d_x_c_row = d_x[:, 2 * c :].unsqueeze(2), d_x[:, 2 * c :].unsqueeze(1)
+        keep_maps, keep_rows, flat, gather = fwd.v_keep_maps, fwd.v_keep_rows, fwd.v_flat, fwd.v_gather
+        map_cells, alpha, q_rows = fwd.v_map_cells, fwd.v_alpha, fwd.v_q_rows
+        grad_w, d_x_base, d_w, d_r = self.v_grad_w, self.v_d_x_base, self.v_d_w, self.v_d_r
+        d_q, d_q_rows = self.v_d_q, self.v_d_q_rows
+        d_feat, mask, d_update, d_update_rows = self.v_d_feat, self.v_mask, self.v_d_update, self.v_d_update_rows
+        for t in range(n_steps - 1, -1, -1):
+            # The written cell's gradient goes to w_t; the write replaced it, so the cell's
+            # gradient before the write is only what the reads of step t give it (set below).
+            th.index_select(d_map_rows, 0, flat[t], out=d_w[t]).add_(grad_w[t])
+            if t < n_steps - 1:
+                # The later reads see the write through the conv output's update by delta = w - m.
+                th.index_select(d_conv, 0, gather[t], out=d_update[t])
+                d_w[t].addmm_(d_update_rows[t], taps_weight_t)
+            if self.gru:
+                th.mul(d_w_rows[t], factors[t], out=pre_znm[t])
+                d_reset_cell = th.mm(pre_n[t], u)
+                th.mul(d_reset_cell, reset_factor[t], out=pre_r[t])
+                pre_m[t].addcmul_(d_reset_cell, reset_t[t])
+                th.addmm(d_x_base[t], pre_flat[t], back, out=d_x)
+            else:
+                th.mm(d_w[t], w2, out=d_net[t]).mul_(net_mask[t])
+                th.addmm(d_x_base[t], d_net[t], w1, out=d_x)
+            if t < n_steps - 1:
+                d_x_m.addmm_(d_update_rows[t], taps_weight_t, alpha=-1)
+            d_map_rows.index_copy_(0, flat[t], d_x_m)
+            # Context read c = M^T alpha, alpha = softmax(M q).
+            th.bmm(map_cells[t], d_x_c_col, out=d_alpha)
+            d_logits = th._softmax_backward_data(d_alpha, alpha[t], 1, d_alpha.dtype)
+            th.bmm(d_logits.transpose(1, 2), map_cells[t], out=d_q_rows[t])
+            # Two outer products, elementwise: baddbmm loops over the batch at these sizes.
+            d_map_cells.addcmul_(alpha[t], d_x_c_row)
+            d_map_cells.addcmul_(d_logits, q_rows[t])
+            th.addmm(d_x_r, d_q[t], wq, out=d_r[t])
+            # Global read: linear layer, ReLU.
+            d_conv_main.addcmul_(th.mm(d_r[t], wl, out=d_feat[t]), mask[t])
+            if t > 0 and reset_steps[t]:
+                d_map.mul_(keep_maps[t])
+                d_conv_bias.add_(((1 - keep_rows[t]) * d_conv_main).view(-1, hidden).sum(0))
+                d_conv_main.mul_(keep_rows[t])
+        # The conv output before step 0 is the full conv of the (reset) first map.
+        d_conv0 = d_conv[:-1]
+        d_map.index_add_(1, index, th.mm(d_conv0, wc.t()).view(batch, 9 * outputs, c))
+        if reset_steps[0]:
+            d_map.mul_(keep_maps[0])
+
+        def rows_of(tensor: th.Tensor) -> th.Tensor:
+            return tensor.reshape(-1, tensor.shape[-1])
+
+        d_taps = rows_of(fwd.delta).t() @ rows_of(self.d_update.view(n_steps, batch, 9 * hidden))  # [C, 9 hidden]
+        x = fwd.x
+        grads = [
+            d_map[:, :cells].clone(),  # map0
+            rows_of(fwd.cols0.view(batch * outputs, 9 * c)).t() @ d_conv0
+            + d_taps.view(c, 9, hidden).transpose(0, 1).reshape(-1, hidden),
+            d_conv0.sum(0) + d_conv_bias,  # bc
+            rows_of(self.d_r).t() @ rows_of(fwd.feat),  # wl
+            self.d_r.sum((0, 1)),  # bl
+            rows_of(self.d_q).t() @ rows_of(x[..., c : 2 * c]),  # wq
+        ]
+        if self.gru:
+            d_gates, d_candidate = self.d_pre[:, :, 1:3].flatten(2), self.d_pre[:, :, 3]
+            grad_s = self.d_pre[:, :, :4].reshape(n_steps, batch, 4 * c)
+            grads += [rows_of(d_gates).t() @ rows_of(x[..., : 3 * c]), rows_of(d_candidate).t() @ rows_of(x[..., c:])]  # wg, wn
+        else:
+            grad_s = th.cat((self.d_q, self.d_net), dim=-1)
+            grads += [
+                rows_of(self.d_net).t() @ rows_of(x),  # w1
+                rows_of(self.d_w).t() @ rows_of(fwd.net_hidden),  # w2
+                self.d_w.sum((0, 1)),  # b2
+            ]
+        return [grad_s, *grads]
 
 
 class _Recurrence(th.autograd.Function):
@@ -236,180 +490,39 @@ class _Recurrence(th.autograd.Function):
 
     Inputs (``T`` steps, ``B`` maps, ``C`` channels, ``P = H * W`` cells, ``L`` conv outputs):
 
-    * ``gru``: the write kind; ``reset_steps``: per step, whether any map is reset there;
+    * ``size``: the call's :class:`_Sizes` arguments; ``reset_steps``: per step, whether any map is
+      reset there;
     * ``keep`` ``[T, B]``: 0 where the map is emptied before the step; ``flat`` ``[T, B]``: the
       written cell's row in the batch's flat rows, ``b * (P + 1) + cell``; ``gather`` ``[T, B * 9]``:
       per step, map and tap, the row ``b * L + output`` of the conv output that reads the written
       cell through the tap, ``B * L`` where none does (:func:`tap_outputs`); ``index``: :func:`im2col_index`;
-    * ``qs`` ``[T, B, C]``: the query's part on ``s`` (with its bias); ``map0`` ``[B, P, C]``;
-    * read weights ``wc, bc, wl, bl, wq`` of :func:`fused_weights`;
-    * the write: ``gs`` ``[T, B, 2C]``, ``hs`` ``[T, B, C]`` (the gates' and the candidate's parts
-      on ``s``), ``wg``, ``wn`` (GRU); or ``ps`` ``[T, B, hidden]``, ``w1``, ``w2``, ``b2`` (plain).
+    * ``s_parts`` ``[T, B, ...]``: the parts on ``s`` (with their biases) of the query and of the
+      write's gates and candidate (GRU) or first layer (plain); ``map0`` ``[B, P, C]``;
+    * read weights ``wc, bc, wl, bl, wq`` and the write's ``wg, wn`` (GRU) or ``w1, w2, b2``
+      (plain) of :func:`fused_weights`.
 
     Outputs: ``o_t = [r_t, c_t, w_t]`` ``[T, B, 3C]`` and the map after the last write ``[B, P, C]``.
     """
 
     @staticmethod
-    def forward(ctx: Any, gru: bool, reset_steps: list[bool], *tensors: th.Tensor) -> tuple[th.Tensor, th.Tensor]:  # type: ignore[override]
-        keep, flat, gather, index, qs, map0, *weights = tensors
-        out = _forward(gru, reset_steps, keep, flat, gather, index, qs, map0, tuple(weights[:5]), tuple(weights[5:]))  # type: ignore[arg-type]
-        ctx.gru, ctx.reset_steps = gru, reset_steps
-        write_saved = (out["gates"], out["candidate"]) if gru else (out["net_hidden"],)
-        buffers = (out[name] for name in ("maps", "cols0", "feat", "x", "q", "alpha", "delta"))
-        ctx.save_for_backward(keep, flat, gather, index, *buffers, *write_saved, *weights)
-        return out["y"], out["final"]
+    def forward(ctx: Any, size: tuple[Any, ...], reset_steps: list[bool], *tensors: th.Tensor) -> tuple[th.Tensor, th.Tensor]:  # type: ignore[override]
+        keep, flat, gather, index, s_parts, map0, *weights = tensors
+        space = _acquire(_ForwardSpace, *size)
+        for buffer, value in ((space.keep, keep), (space.flat, flat), (space.gather, gather), (space.s, s_parts)):
+            buffer.copy_(value)
+        y, final = space.run(reset_steps, index, map0, tuple(weights[:5]), tuple(weights[5:]))  # type: ignore[arg-type]
+        # The workspace stays with the graph (a backward pass with retain_graph=True may run again).
+        ctx.size, ctx.reset_steps, ctx.lease = size, reset_steps, _Lease(space)
+        ctx.save_for_backward(index, *weights)
+        return y, final
 
     @staticmethod
     @once_differentiable
     def backward(ctx: Any, grad_y: th.Tensor, grad_final: th.Tensor | None) -> tuple[th.Tensor | None, ...]:  # type: ignore[override]
-        gru: bool = ctx.gru
-        reset_steps: list[bool] = ctx.reset_steps
-        saved = ctx.saved_tensors
-        keep, flat, gather, index, maps, cols0, feat, x_all, q_all, alpha, delta = saved[:11]
-        write_saved, weights = (saved[11:13], saved[13:]) if gru else (saved[11:12], saved[12:])
-        wc, _, wl, _, wq = weights[:5]
-        n_steps, batch, channels = q_all.shape
-        cells = alpha.shape[2]
-        rows, outputs, hidden = cells + 1, index.numel() // 9, wc.shape[1]
-
-        d_map = q_all.new_zeros((batch, rows, channels))
-        if grad_final is not None:
-            d_map[:, :cells] = grad_final
-        d_map_rows, d_map_cells = d_map.view(batch * rows, channels), d_map[:, :cells]
-        # The gradient of the conv output before its ReLU, [B * L + 1, hidden] (the last row, where
-        # the updates outside the map went, stays zero).
-        d_conv = q_all.new_zeros((batch * outputs + 1, hidden))
-        d_conv_main = d_conv[:-1].view(batch, outputs * hidden)
-        d_conv_bias = q_all.new_zeros((hidden,))
-        taps_weight_t = wc.view(9, channels, hidden).transpose(0, 1).reshape(channels, 9 * hidden).t()  # [9 hidden, C]
-        d_update = q_all.new_zeros((n_steps, batch * 9, hidden))  # the conv output's gradient at each update
-        # The gradient of X = (m, r, c) that comes from the outputs o_t = [r, c, w]; the loop adds the rest.
-        d_x_base = q_all.new_zeros((n_steps, batch, 3 * channels))
-        d_x_base[..., channels:] = grad_y[..., : 2 * channels]
-        d_x = q_all.new_empty((batch, 3 * channels))
-        d_x_m, d_x_r = d_x[:, :channels], d_x[:, channels : 2 * channels]
-        d_x_c_col, d_x_c_row = d_x[:, 2 * channels :].unsqueeze(2), d_x[:, 2 * channels :].unsqueeze(1)
-        d_w, d_q, d_r = (q_all.new_empty((n_steps, batch, channels)) for _ in range(3))
-        d_feat = th.empty_like(feat)
-        d_alpha = q_all.new_empty((batch, cells, 1))
-        relu_mask = (feat > 0).to(feat.dtype)
-        x_m = x_all[..., :channels]
-        if gru:
-            gates, candidate = write_saved
-            wg, wn = weights[7:9]  # after gs, hs
-            reset, update = gates[..., :channels], gates[..., channels:]
-            # dw times these gives the gradients of the update gate's and the candidate's
-            # pre-activations and of the cell through the interpolation; their derivatives are
-            # known from the forward pass, so they are computed for all steps at once.
-            factors = th.stack(
-                (
-                    (candidate - x_m) * update * (1 - update),
-                    update * (1 - candidate * candidate),
-                    1 - update,
-                ),
-                dim=2,
-            )  # [T, B, 3, C]
-            reset_factor = x_m * reset * (1 - reset)
-            # d_pre holds (reset gate, update gate, candidate, cell) gradients per step; one matmul
-            # with this block matrix turns it into the gradient of X = (m, r, c).
-            d_pre = q_all.new_empty((n_steps, batch, 4, channels))
-            zeros = q_all.new_zeros((channels, channels))
-            back = th.cat(
-                (
-                    wg,
-                    th.cat((zeros, wn[:, : 2 * channels]), dim=1),
-                    th.cat((th.eye(channels, dtype=q_all.dtype, device=q_all.device), zeros, zeros), dim=1),
-                )
-            )  # [4C, 3C]
-            u = wn[:, 2 * channels :]
-            pre_znm, pre_n, pre_r, pre_m = (d_pre[:, :, 1:], d_pre[:, :, 2], d_pre[:, :, 0], d_pre[:, :, 3])
-            pre_znm_steps, pre_n_steps, pre_r_steps, pre_m_steps = (v.unbind(0) for v in (pre_znm, pre_n, pre_r, pre_m))
-            pre_flat, factor_steps = d_pre.view(n_steps, batch, 4 * channels).unbind(0), factors.unbind(0)
-            reset_steps_t, reset_factor_steps = reset.unbind(0), reset_factor.unbind(0)
-            d_w_rows = d_w.unsqueeze(2).unbind(0)
-        else:
-            (net_hidden,) = write_saved
-            w1, w2 = weights[6:8]  # after ps
-            d_net = th.empty_like(net_hidden)
-            net_mask = (net_hidden > 0).to(net_hidden.dtype).unbind(0)
-            d_net_steps = d_net.unbind(0)
-
-        keep_maps, keep_rows = keep.view(n_steps, batch, 1, 1).unbind(0), keep.view(n_steps, batch, 1).unbind(0)
-        map_cells = maps[:, :, :cells].unbind(0)
-        alpha_steps, q_rows = alpha.unbind(0), q_all.unsqueeze(2).unbind(0)
-        d_q_rows, d_w_steps, d_q_steps, d_r_steps = d_q.unsqueeze(2).unbind(0), d_w.unbind(0), d_q.unbind(0), d_r.unbind(0)
-        d_feat_steps, mask_steps = d_feat.unbind(0), relu_mask.unbind(0)
-        grad_w_steps, d_x_base_steps, flat_steps = grad_y[..., 2 * channels :].unbind(0), d_x_base.unbind(0), flat.unbind(0)
-        gather_steps, d_update_steps = gather.unbind(0), d_update.unbind(0)
-        d_update_rows = d_update.view(n_steps, batch, 9 * hidden).unbind(0)
-        for t in range(n_steps - 1, -1, -1):
-            # The written cell's gradient goes to w_t; the write replaced it, so the cell's
-            # gradient before the write is only what the reads of step t give it (set below).
-            th.index_select(d_map_rows, 0, flat_steps[t], out=d_w_steps[t]).add_(grad_w_steps[t])
-            if t < n_steps - 1:
-                # The later reads see the write through the conv output's update by delta = w - m.
-                th.index_select(d_conv, 0, gather_steps[t], out=d_update_steps[t])
-                d_w_steps[t].addmm_(d_update_rows[t], taps_weight_t)
-            if gru:
-                th.mul(d_w_rows[t], factor_steps[t], out=pre_znm_steps[t])
-                d_reset_cell = th.mm(pre_n_steps[t], u)
-                th.mul(d_reset_cell, reset_factor_steps[t], out=pre_r_steps[t])
-                pre_m_steps[t].addcmul_(d_reset_cell, reset_steps_t[t])
-                th.addmm(d_x_base_steps[t], pre_flat[t], back, out=d_x)
-            else:
-                th.mm(d_w_steps[t], w2, out=d_net_steps[t]).mul_(net_mask[t])
-                th.addmm(d_x_base_steps[t], d_net_steps[t], w1, out=d_x)
-            if t < n_steps - 1:
-                d_x_m.addmm_(d_update_rows[t], taps_weight_t, alpha=-1)
-            d_map_rows.index_copy_(0, flat_steps[t], d_x_m)
-            # Context read c = M^T alpha, alpha = softmax(M q).
-            th.bmm(map_cells[t], d_x_c_col, out=d_alpha)
-            d_logits = th._softmax_backward_data(d_alpha, alpha_steps[t], 1, d_alpha.dtype)
-            th.bmm(d_logits.transpose(1, 2), map_cells[t], out=d_q_rows[t])
-            # Two outer products, elementwise: baddbmm loops over the batch at these sizes.
-            d_map_cells.addcmul_(alpha_steps[t], d_x_c_row)
-            d_map_cells.addcmul_(d_logits, q_rows[t])
-            th.addmm(d_x_r, d_q_steps[t], wq, out=d_r_steps[t])
-            # Global read: linear layer, ReLU.
-            d_conv_main.addcmul_(th.mm(d_r_steps[t], wl, out=d_feat_steps[t]), mask_steps[t])
-            if t > 0 and reset_steps[t]:
-                d_map.mul_(keep_maps[t])
-                d_conv_bias.add_(((1 - keep_rows[t]) * d_conv_main).view(-1, hidden).sum(0))
-                d_conv_main.mul_(keep_rows[t])
-        # The conv output before step 0 is the full conv of the (reset) first map.
-        d_conv0 = d_conv[:-1]
-        d_map.index_add_(1, index, th.mm(d_conv0, wc.t()).view(batch, 9 * outputs, channels))
-        if reset_steps[0]:
-            d_map.mul_(keep_maps[0])
-
-        def rows_of(tensor: th.Tensor, width: int) -> th.Tensor:
-            return tensor.reshape(-1, width)
-
-        d_taps = rows_of(delta, channels).t() @ rows_of(d_update, 9 * hidden)  # [C, 9 hidden]
-        grads = [
-            d_q,  # qs
-            d_map[:, :cells].clone(),  # map0
-            rows_of(cols0, 9 * channels).t() @ d_conv0 + d_taps.view(channels, 9, hidden).transpose(0, 1).reshape(-1, hidden),
-            d_conv0.sum(0) + d_conv_bias,  # bc
-            rows_of(d_r, channels).t() @ rows_of(feat, feat.shape[-1]),  # wl
-            d_r.sum((0, 1)),  # bl
-            rows_of(d_q, channels).t() @ rows_of(x_all[..., channels : 2 * channels], channels),  # wq
-        ]
-        if gru:
-            d_gates, d_candidate = d_pre[:, :, :2].reshape(n_steps, batch, 2 * channels), d_pre[:, :, 2]
-            grads += [
-                d_gates,  # gs
-                d_candidate,  # hs
-                rows_of(d_gates, 2 * channels).t() @ rows_of(x_all[..., : 3 * channels], 3 * channels),  # wg
-                rows_of(d_candidate, channels).t() @ rows_of(x_all[..., channels:], 3 * channels),  # wn
-            ]
-        else:
-            grads += [
-                d_net,  # ps
-                rows_of(d_net, d_net.shape[-1]).t() @ rows_of(x_all, 3 * channels),  # w1
-                rows_of(d_w, channels).t() @ rows_of(net_hidden, net_hidden.shape[-1]),  # w2
-                d_w.sum((0, 1)),  # b2
-            ]
+        index, *weights = ctx.saved_tensors
+        bwd = _acquire(_BackwardSpace, *ctx.size)
+        grads = bwd.run(ctx.lease.space, ctx.reset_steps, index, grad_y, grad_final, tuple(weights[:5]), tuple(weights[5:]))
+        _release(bwd)
         return (None, None, None, None, None, None, *grads)
 
 
@@ -447,16 +560,18 @@ def neural_map_recurrence(
     tap = taps[cells]  # [T, B, 9]
     gather = th.where(tap < outputs, tap + envs.view(1, batch, 1) * outputs, batch * outputs).flatten(1)
     s_parts = th.nn.functional.linear(s_all, weights["s_weight"], weights["s_bias"])
-    if gru:
-        qs, gs, hs = s_parts.split((channels, 2 * channels, channels), dim=-1)
-        write: tuple[th.Tensor, ...] = (gs, hs, weights["wg"], weights["wn"])
-    else:
-        qs, ps = s_parts.split((channels, s_parts.shape[-1] - channels), dim=-1)
-        write = (ps, weights["w1"], weights["w2"], weights["b2"])
     read = (weights["wc"], weights["bc"], weights["wl"], weights["bl"], weights["wq"])
+    write = (weights["wg"], weights["wn"]) if gru else (weights["w1"], weights["w2"], weights["b2"])
+    net = 0 if gru else weights["w1"].shape[0]
+    size = (gru, s_all.shape[0], batch, cells_per_map, channels, read[0].shape[1], outputs, net, s_parts.dtype, s_parts.device)
     if th.is_grad_enabled() and not trace:
-        y, final = _Recurrence.apply(gru, reset_steps, keep, flat, gather, index, qs, map0, *read, *write)
+        y, final = _Recurrence.apply(size, reset_steps, keep, flat, gather, index, s_parts, map0, *read, *write)
         return y, final, None
     with th.no_grad():
-        out = _forward(gru, reset_steps, keep, flat, gather, index, qs, map0, read, write)
-    return out["y"], out["final"], out["alpha"].squeeze(-1) if trace else None
+        space = _acquire(_ForwardSpace, *size)
+        for buffer, value in ((space.keep, keep), (space.flat, flat), (space.gather, gather), (space.s, s_parts)):
+            buffer.copy_(value)
+        y, final = space.run(reset_steps, index, map0, read, write)
+        alpha = space.alpha.squeeze(-1).clone() if trace else None
+        _release(space)
+    return y, final, alpha

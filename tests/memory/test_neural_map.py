@@ -267,6 +267,26 @@ def test_the_incremental_read_does_not_drift_over_a_long_chunk() -> None:
     assert float((fused_state["map"] - steps_state["map"]).abs().max()) < 1e-5
 
 
+def test_chunks_in_flight_do_not_share_buffers() -> None:
+    # The fused loop reuses its buffers across calls of one size: a graph that is still alive (a
+    # second chunk run before the first's backward pass, a retained graph) must keep its own.
+    memory = NeuralMapMemory(5, observation_space=signal_space(), **FUSED_SMALL)
+    generator = th.Generator().manual_seed(10)
+    side = [random_side_inputs(6, 2, generator) for _ in range(2)]
+    xs = [th.randn(6, 2, 5, generator=generator, requires_grad=True) for _ in range(2)]
+    starts = th.zeros(6, 2)
+
+    def loss(k: int) -> th.Tensor:
+        return memory(xs[k], memory.initial_state(2), starts, **side[k])[0].square().sum()
+
+    alone = [th.autograd.grad(loss(k), xs[k])[0] for k in range(2)]
+    first, second = loss(0), loss(1)
+    assert th.allclose(th.autograd.grad(first, xs[0], retain_graph=True)[0], alone[0], atol=1e-6)
+    assert th.allclose(th.autograd.grad(second, xs[1])[0], alone[1], atol=1e-6)
+    loss(1).backward()  # another call of the same size while the first graph is retained
+    assert th.allclose(th.autograd.grad(first, xs[0])[0], alone[0], atol=1e-6)
+
+
 @pytest.mark.parametrize("write", WRITES)
 def test_the_fused_backward_passes_gradcheck(write: str) -> None:
     th.manual_seed(0)
