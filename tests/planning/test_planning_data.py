@@ -32,10 +32,12 @@ def test_dfs_and_kruskal_draw_different_trees() -> None:
     def dead_ends(maps: np.ndarray) -> float:
         cells = maps.shape[1] // 2
         padded = np.pad(maps != 0, ((0, 0), (1, 1), (1, 1)))  # cell (r, c) at padded pixel (2r + 2, 2c + 2)
-        exits = sum(
-            padded[:, 2 + dr : 2 + dr + 2 * cells : 2, 2 + dc : 2 + dc + 2 * cells : 2].astype(int)
-            for dr, dc in [(-1, 0), (0, 1), (1, 0), (0, -1)]
-        )
+        exits = np.stack(
+            [
+                padded[:, 2 + dr : 2 + dr + 2 * cells : 2, 2 + dc : 2 + dc + 2 * cells : 2]
+                for dr, dc in [(-1, 0), (0, 1), (1, 0), (0, -1)]
+            ]
+        ).sum(axis=0)
         return float((exits == 1).mean())
 
     rng = np.random.default_rng(1)

@@ -35,7 +35,8 @@ def test_the_loss_counts_every_optimal_action_and_skips_states_without_one() -> 
     assert float(planning_loss(logits, optimal)) == pytest.approx(expected)
     logits.requires_grad_(True)
     planning_loss(logits, optimal).backward()
-    assert torch.isfinite(logits.grad).all() and (logits.grad[..., 2] == 0).all()  # type: ignore[index]
+    grad = logits.grad
+    assert grad is not None and torch.isfinite(grad).all() and (grad[..., 2] == 0).all()
 
 
 class Stop(Exception):
@@ -95,8 +96,10 @@ def test_bad_options_say_what_to_change(mazes: str, tmp_path: Path) -> None:
 def test_a_short_run_plans_far_better_than_a_random_policy(model: str, seed: int, tmp_path: Path) -> None:
     path = tmp_path / "mazes.npz"
     generate_dataset(7, "news", n_train=400, n_validation=50, n_test=50, seed=seed).save(path)
-    sizes = {"hidden": 16, "embedding": 16} if model == "vin" else {"hidden": 16}
-    config = TrainConfig(data=str(path), out=str(tmp_path / "run"), model=model, iterations=7, epochs=8, seed=seed, **sizes)
+    embedding = 16 if model == "vin" else None
+    config = TrainConfig(
+        data=str(path), out=str(tmp_path / "run"), model=model, iterations=7, epochs=8, seed=seed, hidden=16, embedding=embedding
+    )
     metrics = train(config)
     # 100 steps of small planners reach about 45-50 %Opt; a random policy scores about 5 (test_planning_metrics).
     assert metrics["test"]["percent_optimal"] > 30.0
