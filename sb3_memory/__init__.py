@@ -17,6 +17,8 @@ if TYPE_CHECKING:
     from sb3_memory import envs
     from sb3_memory.evaluation import evaluate_meta
     from sb3_memory.memory import EgoNeuralMapMemory, GRUMemory, GTrXLMemory, LSTMMemory, Memory, NeuralMapMemory
+    from sb3_memory.planning.data import MazeDataset
+    from sb3_memory.planning.models import GPPN, VIN
     from sb3_memory.policies import (
         CnnGruPolicy,
         CnnGTrXLPolicy,
@@ -59,6 +61,8 @@ _NAMES_BY_MODULE = {
         "MultiInputLstmPolicy",
         "NeuralMapPolicy",
     ),
+    "sb3_memory.planning.data": ("MazeDataset",),
+    "sb3_memory.planning.models": ("GPPN", "VIN"),
     "sb3_memory.ppo": ("MemoryPPO",),
     "sb3_memory.tasks": ("HighwayTasks", "MetaWorldTasks", "SeedTasks", "TaskDistribution", "TaskEnvTasks"),
     "sb3_memory.wrappers": ("MetaEpisode", "OdometryNoise"),
@@ -67,6 +71,8 @@ _EXPORTS = {"envs": "sb3_memory.envs"} | {name: module for module, names in _NAM
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 __all__ = [
+    "GPPN",
+    "VIN",
     "CnnGTrXLPolicy",
     "CnnGruPolicy",
     "CnnLstmPolicy",
@@ -76,6 +82,7 @@ __all__ = [
     "GTrXLMemory",
     "HighwayTasks",
     "LSTMMemory",
+    "MazeDataset",
     "Memory",
     "MemoryActorCriticPolicy",
     "MemoryPPO",

@@ -106,11 +106,16 @@ class MazeDataset:
         }
         for split, mazes in self.splits.items():
             arrays.update({f"{split}_{name}": getattr(mazes, name) for name in _ARRAYS})
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
         np.savez_compressed(path, **arrays)  # type: ignore[arg-type]
 
     @classmethod
     def load(cls, path: str | Path) -> MazeDataset:
         """Read a dataset that :meth:`save` wrote; a ValueError says what is missing or wrong."""
+        if not Path(path).is_file():
+            raise FileNotFoundError(
+                f"maze dataset {str(path)!r} not found; generate one with python -m sb3_memory.planning.data --out {path}"
+            )
         with np.load(path, allow_pickle=False) as data:
             version = int(data["schema_version"]) if "schema_version" in data else None
             if version != SCHEMA_VERSION:

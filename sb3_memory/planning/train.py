@@ -285,7 +285,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = vars(parser.parse_args(argv))
     progress = not args.pop("no_progress")
-    metrics = train(TrainConfig(**args), progress_bar=progress)
+    try:
+        metrics = train(TrainConfig(**args), progress_bar=progress)
+    except (FileNotFoundError, ValueError) as error:  # a missing or wrong dataset, a bad option
+        parser.exit(2, f"{parser.prog}: error: {error}\n")
     best, test = metrics["best"], metrics["test"]
     print(
         f"best epoch {best['epoch']}: validation %Opt {best['validation_percent_optimal']:.1f} "

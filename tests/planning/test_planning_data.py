@@ -110,3 +110,14 @@ def test_command_line_writes_a_dataset_and_reports_the_time(tmp_path: Path, caps
     main(["--out", str(tmp_path / "m.npz"), "--size", "9", "--train", "5", "--validation", "2", "--test", "2", "--no-progress"])
     assert "generated in" in capsys.readouterr().out
     assert len(MazeDataset.load(tmp_path / "m.npz").splits["train"]) == 5
+
+
+def test_a_missing_dataset_says_how_to_make_one(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError, match=r"not found; generate one with python -m sb3_memory.planning.data"):
+        MazeDataset.load(tmp_path / "none.npz")
+
+
+def test_the_command_line_makes_the_folder_it_writes_into(tmp_path: Path) -> None:
+    out = tmp_path / "new" / "folder" / "mazes.npz"
+    main(["--out", str(out), "--train", "4", "--validation", "2", "--test", "2", "--no-progress"])
+    assert len(MazeDataset.load(out).splits["train"]) == 4

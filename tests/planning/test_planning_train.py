@@ -103,3 +103,9 @@ def test_a_short_run_plans_far_better_than_a_random_policy(model: str, seed: int
     metrics = train(config)
     # 100 steps of small planners reach about 45-50 %Opt; a random policy scores about 5 (test_planning_metrics).
     assert metrics["test"]["percent_optimal"] > 30.0
+
+
+def test_the_command_line_names_a_missing_dataset(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--data", str(tmp_path / "none.npz"), "--out", str(tmp_path / "run")])
+    assert exit_info.value.code == 2 and "not found; generate one with" in capsys.readouterr().err
