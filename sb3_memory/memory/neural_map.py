@@ -235,12 +235,13 @@ class NeuralMapMemory(Memory):
             self.im2col,
             self.conv_taps,
             s_all,
-            maps.flatten(2).transpose(1, 2),  # channels-last [B, H * W, C]
+            maps.permute(0, 2, 3, 1),  # channels-last [B, H, W, C]: a view of a map this loop returned
             weights,
             reset_steps,
             trace=trace,
         )
-        new_map = final.transpose(1, 2).reshape(maps.shape)
+        # [B, C, H, W] in the channels_last memory format: a view, no copy, and the next call's input as is.
+        new_map = final.view(batch, *self.map_shape, self.channels).permute(0, 3, 1, 2)
         info = {"attention": alpha.view(n_steps, batch, *self.map_shape), "written_cell": cells} if alpha is not None else {}
         return y, {"map": new_map}, info
 

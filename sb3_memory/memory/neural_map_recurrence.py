@@ -156,7 +156,7 @@ class _Lease:
 
 
 class _Sizes:
-    """The sizes of one call: ``gru``, ``T``, ``B``, ``P`` cells, ``C`` channels, the read's
+    """The sizes of one call: ``gru``, ``T``, ``B``, the map's ``(H, W)``, ``C`` channels, the read's
     ``hidden`` channels, ``L`` conv outputs, the plain write's ``net`` units; dtype and device."""
 
     def __init__(
@@ -164,7 +164,7 @@ class _Sizes:
         gru: bool,
         n_steps: int,
         batch: int,
-        cells: int,
+        map_shape: tuple[int, int],
         channels: int,
         hidden: int,
         outputs: int,
@@ -172,7 +172,15 @@ class _Sizes:
         dtype: th.dtype,
         device: th.device,
     ) -> None:
-        self.gru, self.n_steps, self.batch, self.cells, self.channels = gru, n_steps, batch, cells, channels
+        cells = map_shape[0] * map_shape[1]
+        self.gru, self.n_steps, self.batch, self.map_shape, self.cells, self.channels = (
+            gru,
+            n_steps,
+            batch,
+            map_shape,
+            cells,
+            channels,
+        )
         self.hidden, self.outputs, self.net, self.dtype, self.device = hidden, outputs, net, dtype, device
         self.s_width = 4 * channels if gru else channels + net
         self.dims = (n_steps, batch, cells, channels, hidden, outputs)
@@ -251,14 +259,16 @@ class _ForwardSpace(_Sizes):
         wc, bc, wl, bl, wq = read
         maps, conv = self.maps, self.conv
         conv[-1].zero_()  # the row of the updates outside the map, never read
-        maps[0, :, :cells].copy_(map0)
+        maps[0, :, :cells].view(map0.shape).copy_(map0)
         if reset_steps[0]:
             maps[0].mul_(self.v_keep_maps[0])
         th.index_select(maps[0], 1, index, out=self.cols0)  # im2col of the first map
         th.addmm(bc, self.cols0.view(batch * outputs, 9 * channels), wc, out=conv[:-1])
         conv_main = conv[:-1].view(batch, outputs * hidden)
-        taps_weight = wc.view(9, channels, hidden).transpose(0, 1).reshape(channels, 9 * hidden)  # [C, 9 hidden]
-        reset_bias = bc.repeat(outputs)  # the conv output of an empty map, [L * hidden]
+        if n_steps > 1:  # a single step (acting) updates nothing
+            taps_weight = wc.view(9, channels, hidden).transpose(0, 1).reshape(channels, 9 * hidden)  # [C, 9 hidden]
+        if any(reset_steps[1:]):
+            reset_bias = bc.repeat(outputs)  # the conv output of an empty map, [L * hidden]
         update_rows = self.update.view(batch, 9 * hidden)
         if self.gru:
             wg, wn = write
@@ -463,7 +473,7 @@ class _BackwardSpace(_Sizes):
         d_taps = rows_of(fwd.delta).t() @ rows_of(self.d_update.view(n_steps, batch, 9 * hidden))  # [C, 9 hidden]
         x = fwd.x
         grads = [
-            d_map[:, :cells].clone(),  # map0
+            d_map[:, :cells].clone().view(batch, *self.map_shape, c),  # map0
             rows_of(fwd.cols0.view(batch * outputs, 9 * c)).t() @ d_conv0
             + d_taps.view(c, 9, hidden).transpose(0, 1).reshape(-1, hidden),
             d_conv0.sum(0) + d_conv_bias,  # bc
@@ -497,7 +507,7 @@ class _Recurrence(th.autograd.Function):
       per step, map and tap, the row ``b * L + output`` of the conv output that reads the written
       cell through the tap, ``B * L`` where none does (:func:`tap_outputs`); ``index``: :func:`im2col_index`;
     * ``s_parts`` ``[T, B, ...]``: the parts on ``s`` (with their biases) of the query and of the
-      write's gates and candidate (GRU) or first layer (plain); ``map0`` ``[B, P, C]``;
+      write's gates and candidate (GRU) or first layer (plain); ``map0`` ``[B, H, W, C]``;
     * read weights ``wc, bc, wl, bl, wq`` and the write's ``wg, wn`` (GRU) or ``w1, w2, b2``
       (plain) of :func:`fused_weights`.
 
@@ -546,14 +556,15 @@ def neural_map_recurrence(
     :param index: :func:`im2col_index` of the map.
     :param taps: :func:`tap_outputs` of the map.
     :param s_all: the embedding ``s_t`` ``[T, B, S]``.
-    :param map0: the map before step 0, channels-last ``[B, P, C]``.
+    :param map0: the map before step 0, channels-last ``[B, H, W, C]`` (any strides).
     :param weights: :func:`fused_weights`.
     :param reset_steps: per step, whether ``keep`` has a zero there (steps without skip the mask).
     :param trace: also return the context weights (only without a gradient).
-    :return: ``o_t`` ``[T, B, 3C]``, the map after the last step ``[B, P, C]``, and the context
+    :return: ``o_t`` ``[T, B, 3C]``, the map after the last step ``[B, H * W, C]``, and the context
         weights ``[T, B, P]`` when ``trace`` (else None).
     """
-    batch, cells_per_map, channels = map0.shape
+    batch, height, width, channels = map0.shape
+    cells_per_map = height * width
     envs = th.arange(batch, device=cells.device)
     flat = cells + envs * (cells_per_map + 1)
     outputs = index.numel() // 9
@@ -563,7 +574,7 @@ def neural_map_recurrence(
     read = (weights["wc"], weights["bc"], weights["wl"], weights["bl"], weights["wq"])
     write = (weights["wg"], weights["wn"]) if gru else (weights["w1"], weights["w2"], weights["b2"])
     net = 0 if gru else weights["w1"].shape[0]
-    size = (gru, s_all.shape[0], batch, cells_per_map, channels, read[0].shape[1], outputs, net, s_parts.dtype, s_parts.device)
+    size = (gru, s_all.shape[0], batch, (height, width), channels, read[0].shape[1], outputs, net, s_parts.dtype, s_parts.device)
     if th.is_grad_enabled() and not trace:
         y, final = _Recurrence.apply(size, reset_steps, keep, flat, gather, index, s_parts, map0, *read, *write)
         return y, final, None
