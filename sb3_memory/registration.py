@@ -28,6 +28,7 @@ _ENVS: dict[str, tuple[str, dict[str, object]]] = {
     "MontyHall": ("sb3_memory.envs.monty_hall:MontyHall", {}),
     "ColorChoice": ("sb3_memory.envs.color_choice:ColorChoice", {}),
     "MultiReacher": ("sb3_memory.envs.multi_reacher:MultiReacher", {}),
+    "LocalizationMaze": ("sb3_memory.envs.localization_maze:LocalizationMaze", {}),
 }
 
 #: Every registered id, ``"sb3_memory/<Name>-v0"``.

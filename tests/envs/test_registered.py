@@ -27,7 +27,7 @@ def env_id(request: pytest.FixtureRequest) -> str:
 def test_every_env_of_the_suite_is_registered() -> None:
     registered = {env_id for env_id in gym.registry if env_id.startswith("sb3_memory/")}
     assert registered == set(ENV_IDS)
-    assert len(ENV_IDS) == 12
+    assert len(ENV_IDS) == 13
 
 
 def test_registered_env_keeps_the_contract(env_id: str) -> None:
@@ -77,7 +77,8 @@ def test_is_success_is_the_success_of_the_episode_so_far(env_id: str) -> None:
 def test_memory_ppo_trains_on_it_with_exact_replay(env_id: str) -> None:
     env = make_vec_env(env_id, n_envs=2, seed=0)
     options: dict[str, Any] = dict(n_steps=32, batch_size=32, n_epochs=1, seq_len=16, seed=0, device="cpu")
-    model = MemoryPPO("MlpGruPolicy", env, policy_kwargs=dict(lstm_hidden_size=16), **options)
+    policy = "MultiInputGruPolicy" if isinstance(env.observation_space, gym.spaces.Dict) else "MlpGruPolicy"
+    model = MemoryPPO(policy, env, policy_kwargs=dict(lstm_hidden_size=16), **options)
     assert max(replay_errors(model)) < 1e-5
     model.learn(64)
     env.close()
