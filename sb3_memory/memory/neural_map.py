@@ -22,13 +22,16 @@ state is the query: ``q_t = W h_t``.
   side), so that the whole maze fits whatever the start.
 
 State: ``{"map": [B, C, H, W]}``, plus ``"h"``, ``"c"`` ``[B, controller_size]`` and ``"context"``
-``[B, C]`` (the previous context read) with a controller. Episode starts zero the state.
+``[B, C]`` (the previous context read) with a controller. Episode starts zero the state. The
+allocentric map may come back in the ``channels_last`` memory format (same shape and values).
 
-Cost: the write is one indexed scatter per step for all envs and the reads are batched (one conv
-net call, one ``bmm``); the recurrence through the map is a loop over the steps of a chunk (every
-read depends on the writes before it). MemoryPPO stores the state at chunk starts only:
-``4 C H W`` bytes per env and memory per chunk (``C=16``, a 15 x 15 map: 14.4 kB per env, 225 B per
-env step at ``seq_len=64``).
+Cost: the recurrence through the map is a loop over the steps of a chunk (every read depends on the
+writes before it), batched over envs. The allocentric map without a controller and with one read
+layer runs it as the fused loop of :mod:`~sb3_memory.memory.neural_map_recurrence` (an incremental
+read and a hand-written backward pass, the same numbers); every other option runs the step loop
+under autograd (one conv net call, one ``bmm`` and one scatter per step). MemoryPPO stores the state
+at chunk starts only: ``4 C H W`` bytes per env and memory per chunk (``C=16``, a 15 x 15 map:
+14.4 kB per env, 225 B per env step at ``seq_len=64``).
 
 Introspection: :meth:`NeuralMapMemory.trace` returns, for every step, the context attention
 ``alpha_t`` ``[T, B, H, W]`` and the written cell ``[T, B, 2]``.
