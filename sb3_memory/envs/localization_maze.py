@@ -31,6 +31,7 @@ __all__ = [
     "TURN_RIGHT",
     "LocalizationMaze",
     "correct_belief",
+    "forward_free",
     "held_out_maps",
     "pose_depths",
     "predict_belief",
@@ -83,6 +84,22 @@ def pose_depths(free: np.ndarray) -> np.ndarray:
     return np.where(free[..., None, :, :], np.stack([north, east, south, west], axis=-3), 0)
 
 
+def forward_free(free: np.ndarray) -> np.ndarray:
+    """Whether ``FORWARD`` moves from each pose: the next cell along its orientation is free.
+
+    :param free: ``[..., M, N]`` bool (outside the map counts as wall).
+    :return: ``[..., 4, M, N]`` bool by orientation (north, east, south, west).
+    """
+    free = np.asarray(free, dtype=bool)
+    pad = [(0, 0)] * (free.ndim - 2) + [(1, 1), (1, 1)]
+    padded = np.pad(free, pad, constant_values=False)
+    rows, cols = free.shape[-2:]
+    return np.stack(
+        [padded[..., 1 + d_row : 1 + d_row + rows, 1 + d_col : 1 + d_col + cols] for d_row, d_col in HEADING_STEPS.tolist()],
+        axis=-3,
+    )
+
+
 def uniform_belief(free: np.ndarray) -> np.ndarray:
     """The prior of global localization: uniform over the free cells and the four orientations.
 
@@ -104,12 +121,10 @@ def predict_belief(belief: np.ndarray, free: np.ndarray, action: int) -> np.ndar
         return np.roll(belief, -1, axis=0)  # the new orientation h - 1 holds the old h's mass
     if action == TURN_RIGHT:
         return np.roll(belief, 1, axis=0)
-    padded = np.pad(free, 1, constant_values=False)
-    rows, cols = free.shape
+    can_move = forward_free(free)
     predicted = np.empty_like(belief)
     for heading, (d_row, d_col) in enumerate(HEADING_STEPS.tolist()):
-        can_move = padded[1 + d_row : 1 + d_row + rows, 1 + d_col : 1 + d_col + cols]
-        moved = np.where(can_move, belief[heading], 0.0)
+        moved = np.where(can_move[heading], belief[heading], 0.0)
         # Mass never leaves the map (the next cell of a moving pose is inside), so roll does not wrap it.
         predicted[heading] = belief[heading] - moved + np.roll(moved, (d_row, d_col), axis=(0, 1))
     return predicted

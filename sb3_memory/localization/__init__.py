@@ -1,0 +1,5 @@
+"""Active Neural Localization and its baselines (thesis §3.4) on :class:`~sb3_memory.envs.localization_maze.LocalizationMaze`.
+
+- :mod:`~sb3_memory.localization.belief`: the exact Bayes filter over poses as a memory
+  (:class:`~sb3_memory.localization.belief.BeliefFilterMemory`).
+"""
