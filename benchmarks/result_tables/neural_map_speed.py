@@ -51,7 +51,7 @@ PROFILE_NOTES = [
     "rows) runs a fused loop with a hand-written backward pass: an incremental read (the conv output updated at "
     "the written cell), the context read and the write as a few row operations, weight gradients batched over "
     "the chunk, buffers and per-step views reused across calls. What remains is about 17 ops per step forward "
-    "and 20 backward (8 of them the context read, over all cells), and the env and PPO time the LSTM pays too. "
+    "and 17 backward (9 of them the context read, over all cells), and the env and PPO time the LSTM pays too. "
     "The ego map moves every step and still runs the step-by-step loop.",
 ]
 

@@ -203,20 +203,23 @@ def test_an_episode_start_empties_the_map(name: str) -> None:
 
 
 FUSED_SMALL = dict(SMALL, read_channels=3)  # read channels != map channels: layouts cannot be confused
-FUSED = {
-    "gru-7x7": dict(write="gru"),  # odd sides: the last conv taps read the pad row
-    "plain-downsampled-4x4": dict(write="plain", map_size=4),
-    "gru-8x6": dict(write="gru", map_size=(8, 6)),
+FUSED = {  # options and batch size
+    "gru-7x7": (dict(write="gru"), 3),  # odd sides: the last conv taps read the pad row
+    "plain-downsampled-4x4": (dict(write="plain", map_size=4), 3),
+    "gru-8x6": (dict(write="gru", map_size=(8, 6)), 3),
+    "gru-7x7-many-maps": (dict(write="gru"), 10),  # the context read by bmm, not block-diagonal matmuls
+    "plain-many-maps": (dict(write="plain", map_size=5), 10),
 }
 
 
 @pytest.mark.parametrize("name", list(FUSED))
 def test_the_fused_recurrence_equals_the_step_loop_with_its_gradients(name: str) -> None:
     th.manual_seed(0)
-    memory = NeuralMapMemory(5, observation_space=signal_space(), **FUSED_SMALL, **FUSED[name])
+    options, batch = FUSED[name]
+    memory = NeuralMapMemory(5, observation_space=signal_space(), **FUSED_SMALL, **options)
     assert memory.fused
     generator = th.Generator().manual_seed(7)
-    n_steps, batch = 12, 3
+    n_steps = 12
     side = random_side_inputs(n_steps, batch, generator)
     starts = random_episode_starts(n_steps, batch, 0.2, generator)
     starts[5, 1] = 1.0  # a reset inside the chunk, whatever the draw
