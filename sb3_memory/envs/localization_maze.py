@@ -25,6 +25,7 @@ from sb3_memory.planning.mazes import spanning_tree_maps
 __all__ = [
     "FORWARD",
     "LIKELIHOOD_FLOOR",
+    "NEGLIGIBLE_BELIEF",
     "N_TEST_MAZES",
     "THESIS_EPISODE_LENGTHS",
     "TURN_LEFT",
@@ -47,6 +48,9 @@ DEFAULT_N_TEST_MAZES = 1000
 #: The likelihood of an observation at a pose whose depth differs from it: small but not zero, so
 #: that a belief never becomes all zeros.
 LIKELIHOOD_FLOOR = 1e-6
+#: A belief below this after a correction is set to 0: products of floors would otherwise sink into
+#: denormal floats, which CPUs compute tens of times slower.
+NEGLIGIBLE_BELIEF = 1e-30
 #: Seed of the held-out mazes: the same test set on every machine and in every process.
 TEST_MAP_SEED = 2018_03_4
 ORIENTATIONS = 4
@@ -137,7 +141,8 @@ def correct_belief(belief: np.ndarray, depths: np.ndarray, depth: int) -> np.nda
     :param depth: the observed depth.
     """
     posterior = belief * np.where(depths == depth, 1.0, LIKELIHOOD_FLOOR)
-    return posterior / posterior.sum()
+    posterior /= posterior.sum()
+    return np.where(posterior < NEGLIGIBLE_BELIEF, 0.0, posterior)
 
 
 def _rotation_symmetric(maps: np.ndarray) -> np.ndarray:

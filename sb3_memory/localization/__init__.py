@@ -1,5 +1,6 @@
 """Active Neural Localization and its baselines (thesis §3.4) on :class:`~sb3_memory.envs.localization_maze.LocalizationMaze`.
 
 - :mod:`~sb3_memory.localization.belief`: the exact Bayes filter over poses as a memory
-  (:class:`~sb3_memory.localization.belief.BeliefFilterMemory`).
+  (:class:`~sb3_memory.localization.belief.BeliefFilterMemory`);
+- :mod:`~sb3_memory.localization.baselines`: Markov Localization (random actions), vectorised over envs.
 """

@@ -22,10 +22,21 @@ from gymnasium import spaces
 
 from sb3_memory.envs.base import HEADING_STEPS
 from sb3_memory.envs.grid import FORWARD, TURN_LEFT, TURN_RIGHT
-from sb3_memory.envs.localization_maze import LIKELIHOOD_FLOOR, forward_free, pose_depths
+from sb3_memory.envs.localization_maze import LIKELIHOOD_FLOOR, NEGLIGIBLE_BELIEF, forward_free, pose_depths
 from sb3_memory.memory.base import Memory, State
 
-__all__ = ["DEPTH_KEY", "LAST_ACTION_KEY", "MAP_KEY", "BeliefFilterMemory", "belief_argmax", "map_tables", "predict"]
+__all__ = [
+    "DEPTH_KEY",
+    "LAST_ACTION_KEY",
+    "MAP_KEY",
+    "BeliefFilterMemory",
+    "belief_argmax",
+    "depth_likelihood",
+    "filter_step",
+    "map_tables",
+    "predict",
+    "uniform_prior",
+]
 
 #: The observation keys the filter reads.
 MAP_KEY, DEPTH_KEY, LAST_ACTION_KEY = "map", "depth", "last_action"
@@ -81,6 +92,41 @@ def predict(belief: th.Tensor, moves: th.Tensor, action: th.Tensor) -> th.Tensor
     for value, predicted in choices.items():
         out = th.where((action == value).view(-1, 1, 1, 1), predicted, out)
     return out
+
+
+def uniform_prior(free: th.Tensor) -> th.Tensor:
+    """The prior of global localization, uniform over free cells and orientations: ``[K, M, N]`` -> ``[K, 4, M, N]``."""
+    poses = free.unsqueeze(1).expand(-1, ORIENTATIONS, -1, -1).float()
+    return poses / poses.sum(dim=(1, 2, 3), keepdim=True).clamp_min(1.0)
+
+
+def depth_likelihood(depths: th.Tensor, observed: th.Tensor, floor: float = LIKELIHOOD_FLOOR) -> th.Tensor:
+    """The likelihood map of the one-hot depth model: 1 where a pose sees the observed depth, else ``floor``.
+
+    :param depths: ``[..., 4, M, N]`` :func:`map_tables`' depths. :param observed: ``[...]`` int64 depths.
+    :return: ``[..., 4, M, N]`` float32.
+    """
+    return th.where(depths == observed[..., None, None, None], 1.0, floor)
+
+
+def filter_step(
+    belief: th.Tensor, restart: th.Tensor, prior: th.Tensor, moves: th.Tensor, action: th.Tensor, likelihood: th.Tensor
+) -> th.Tensor:
+    """One step of the Bayes filter over a batch: predict by the action (or restart from the prior), correct, normalise.
+
+    A belief of all zeros (a memory's initial state) restarts too.
+
+    :param belief: ``[B, 4, M, N]``. :param restart: ``[B]`` bool, an episode starts at this step.
+    :param prior: ``[B, 4, M, N]`` :func:`uniform_prior`. :param moves: ``[B, 4, M, N]`` forward moves.
+    :param action: ``[B]`` the last action (-1: none). :param likelihood: ``[B, 4, M, N]`` :func:`depth_likelihood`.
+    :return: the belief after the step's observation ``[B, 4, M, N]``.
+    """
+    restart = restart | (belief.sum(dim=(1, 2, 3)) == 0)
+    posterior = th.where(restart.view(-1, 1, 1, 1), prior, predict(belief, moves, action)) * likelihood
+    posterior = posterior / posterior.sum(dim=(1, 2, 3), keepdim=True).clamp_min(1e-30)
+    # Products of likelihood floors sink into denormal floats within a few steps, which CPUs compute
+    # tens of times slower; such poses are ruled out anyway (the largest belief is >= 1 / poses).
+    return th.where(posterior < NEGLIGIBLE_BELIEF, 0.0, posterior)
 
 
 class BeliefFilterMemory(Memory):
@@ -145,19 +191,15 @@ class BeliefFilterMemory(Memory):
         depths = depths.view(n_steps, batch, ORIENTATIONS, rows, cols)
         moves = moves.view(n_steps, batch, ORIENTATIONS, rows, cols)
         observed = side_inputs[DEPTH_KEY].reshape(n_steps, batch, -1).argmax(-1)
-        likelihood = th.where(depths == observed.view(n_steps, batch, 1, 1, 1), 1.0, self.likelihood_floor).to(state.dtype)
-        free_poses = free.view(n_steps, batch, 1, rows, cols).expand(-1, -1, ORIENTATIONS, -1, -1).to(state.dtype)
-        prior = free_poses / free_poses.sum(dim=(2, 3, 4), keepdim=True).clamp_min(1.0)
+        likelihood = depth_likelihood(depths, observed, self.likelihood_floor).to(state.dtype)
+        prior = uniform_prior(free).view(n_steps, batch, ORIENTATIONS, rows, cols).to(state.dtype)
         last_action = side_inputs[LAST_ACTION_KEY].reshape(n_steps, batch, -1)
         # No action (the reset's zeros) reads as -1: the prediction keeps the belief.
         action = th.where(last_action.sum(-1) > 0, last_action.argmax(-1), th.full_like(observed, -1))
         belief = state
         outputs = []
         for t in range(n_steps):
-            restart = (episode_starts[t] > 0) | (belief.sum(dim=(1, 2, 3)) == 0)
-            predicted = predict(belief, moves[t], action[t])
-            belief = th.where(restart.view(-1, 1, 1, 1), prior[t], predicted) * likelihood[t]
-            belief = belief / belief.sum(dim=(1, 2, 3), keepdim=True).clamp_min(1e-30)
+            belief = filter_step(belief, episode_starts[t] > 0, prior[t], moves[t], action[t], likelihood[t])
             outputs.append(belief.reshape(batch, -1))
         return th.stack(outputs), belief
 

@@ -1,0 +1,99 @@
+"""Markov Localization (thesis §3.4.3): the exact belief filter under random actions, vectorised over envs.
+
+The passive baseline of Table 3.9: the agent moves at random, filters its belief over the poses
+with the one-hot depth model (:mod:`sb3_memory.localization.belief`), and answers the belief's
+argmax at the episode's end; the accuracy is the share of episodes whose answer is the true pose.
+``n_envs`` episodes run in lock-step (every episode of a size lasts the same number of steps): one
+batched filter step per time step, and each map's depth and move tables computed once per episode.
+
+>>> result = markov_localization(7, n_episodes=8, n_envs=8)
+>>> result.episodes, 0.0 <= result.accuracy <= 1.0
+(8, True)
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch as th
+
+from sb3_memory.envs.localization_maze import LIKELIHOOD_FLOOR, LocalizationMaze
+from sb3_memory.localization.belief import belief_argmax, depth_likelihood, filter_step, map_tables, uniform_prior
+
+__all__ = ["LocalizationResult", "markov_localization"]
+
+
+@dataclass(frozen=True)
+class LocalizationResult:
+    """The score of a localization method on a set of episodes.
+
+    :param accuracy: share of episodes whose belief argmax at the last step is the true pose.
+    :param episodes: how many episodes were played.
+    :param seconds: wall time of all of them; :attr:`seconds_per_1000` scales it as Table 3.9 does.
+    :param correct: ``[episodes]`` bool, per episode.
+    """
+
+    accuracy: float
+    episodes: int
+    seconds: float
+    correct: np.ndarray
+
+    @property
+    def seconds_per_1000(self) -> float:
+        """Wall time per 1000 episodes (thesis Table 3.9's "Time")."""
+        return 1000.0 * self.seconds / max(self.episodes, 1)
+
+
+def markov_localization(
+    maze_size: int,
+    *,
+    episode_length: int | None = None,
+    n_episodes: int = 100,
+    n_envs: int = 16,
+    split: str = "test",
+    seed: int = 0,
+) -> LocalizationResult:
+    """Play ``n_episodes`` of Markov Localization in :class:`LocalizationMaze` mazes.
+
+    :param maze_size: the map side (7, 15 or 21 in Table 3.9).
+    :param episode_length: steps per episode; None gives the env's default (the short setting).
+    :param n_episodes: episodes to play. :param n_envs: episodes run at once.
+    :param split: the mazes: ``"test"`` (the held-out set, as the thesis scores) or ``"train"``.
+    :param seed: seeds the envs (env ``i`` of round ``r`` gets ``seed + r * n_envs + i``) and the actions.
+    :return: the accuracy, per episode and overall, and the wall time.
+    """
+    if n_episodes < 1 or n_envs < 1:
+        raise ValueError(f"n_episodes and n_envs must be at least 1, got {n_episodes} and {n_envs}")
+    envs = [LocalizationMaze(maze_size, episode_length=episode_length, split=split) for _ in range(min(n_envs, n_episodes))]
+    rng = np.random.default_rng(seed)
+    correct: list[np.ndarray] = []
+    start = time.perf_counter()
+    played = 0
+    while played < n_episodes:
+        batch = envs[: min(len(envs), n_episodes - played)]
+        observations = [env.reset(seed=seed + played + i)[0] for i, env in enumerate(batch)]
+        free = th.as_tensor(np.stack([obs["map"] for obs in observations]) > 0.5)
+        depths, moves = map_tables(free)  # once per episode: the map does not change within it
+        prior = uniform_prior(free)
+        belief = th.zeros_like(prior)
+        restart = th.ones(len(batch), dtype=th.bool)
+        action = th.full((len(batch),), -1, dtype=th.int64)
+        poses = None
+        for t in range(batch[0].episode_length + 1):
+            observed = th.as_tensor(np.stack([obs["depth"] for obs in observations]).argmax(-1))
+            belief = filter_step(belief, restart, prior, moves, action, depth_likelihood(depths, observed, LIKELIHOOD_FLOOR))
+            if t == batch[0].episode_length:
+                break
+            restart = th.zeros_like(restart)
+            action = th.as_tensor(rng.integers(3, size=len(batch)))
+            steps = [env.step(int(a)) for env, a in zip(batch, action.tolist(), strict=True)]
+            observations = [step[0] for step in steps]
+            poses = np.stack([step[4]["pose"] for step in steps])
+        assert poses is not None, "an episode lasts at least one step"
+        correct.append((belief_argmax(belief).numpy() == poses).all(axis=1))
+        played += len(batch)
+    seconds = time.perf_counter() - start
+    hits = np.concatenate(correct)
+    return LocalizationResult(accuracy=float(hits.mean()), episodes=len(hits), seconds=seconds, correct=hits)
