@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import torch as th
 from torch import nn
@@ -85,6 +86,10 @@ class RelativeMultiHeadAttention(nn.Module):
         self.scale = 1.0 / math.sqrt(head_dim)
         # R of the current weights for calls without gradient; see relative_keys and clear_cache.
         self._relative_keys_cache: th.Tensor | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        # A cache is no part of the module: a pickled or deep-copied one computes R afresh.
+        return {**super().__getstate__(), "_relative_keys_cache": None}
 
     def clear_cache(self) -> None:
         """Forget the cached ``R``: call it whenever the weights change in place.

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy as copy_module
+import pickle
 from pathlib import Path
 from typing import Any, cast
 
@@ -461,6 +463,20 @@ def test_a_copied_state_acts_as_the_original_and_appending_resumes(copy: str) ->
     assert all(th.equal(a, b) for a, b in zip(outputs, outputs_from_copy, strict=True))
     assert all(th.equal(a, b) for s, c in zip(original, from_copy, strict=True) for a, b in zip(s["kv"], c["kv"], strict=True))
     assert shares_buffer(from_copy[2]["kv"][0], from_copy[3]["kv"][0])
+
+
+def test_a_pickled_or_copied_memory_leaves_its_acting_buffers_behind() -> None:
+    """The buffers kept for acting are no part of the module: a saved copy does not carry them, and
+    the copy acts as the original."""
+    memory = small_memory(mem_len=4)
+    size_before = len(pickle.dumps(memory))
+    x = th.randn(3, 2, 3)
+    with th.no_grad():
+        _, state = memory(x[:1], memory.initial_state(2), th.zeros(1, 2))
+        assert len(pickle.dumps(memory)) == size_before
+        for copy in (copy_module.deepcopy(memory), pickle.loads(pickle.dumps(memory))):
+            assert copy._append_buffers.newest is None
+            assert th.equal(copy(x[1:2], state, th.zeros(1, 2))[0], memory(x[1:2], state, th.zeros(1, 2))[0])
 
 
 def test_acting_in_inference_mode_then_without_it() -> None:
