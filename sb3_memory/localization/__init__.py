@@ -2,5 +2,7 @@
 
 - :mod:`~sb3_memory.localization.belief`: the exact Bayes filter over poses as a memory
   (:class:`~sb3_memory.localization.belief.BeliefFilterMemory`);
-- :mod:`~sb3_memory.localization.baselines`: Markov Localization (random actions), vectorised over envs.
+- :mod:`~sb3_memory.localization.baselines`: Markov Localization (random actions), vectorised over envs;
+- :mod:`~sb3_memory.localization.policy`: the Active Neural Localizer's policy over [belief, map]
+  (:class:`~sb3_memory.localization.policy.ActiveNeuralLocalizationPolicy`) for MemoryPPO.
 """

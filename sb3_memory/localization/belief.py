@@ -137,16 +137,24 @@ class BeliefFilterMemory(Memory):
         (1 free), ``"depth"`` ``Box(D,)`` (one-hot) and ``"last_action"`` ``Box(3,)`` (one-hot,
         zeros at reset), as :class:`~sb3_memory.envs.localization_maze.LocalizationMaze` gives.
     :param likelihood_floor: the likelihood of a depth at a pose that sees another one.
+    :param output_map: append the map design to the output (the Active Neural Localizer's policy
+        reads both, :mod:`sb3_memory.localization.policy`).
 
     State: the belief ``[B, 4, M, N]`` (all zeros before the first step, read as the prior). Output:
-    the belief after each step's observation, flattened, ``[T, B, 4 M N]``.
+    the belief after each step's observation, flattened, ``[T, B, 4 M N]``; with ``output_map``
+    followed by the map, ``[T, B, 5 M N]`` (channels belief 0-3, map 4).
     """
 
     reads_observation: ClassVar[bool] = True
     side_inputs = (MAP_KEY, DEPTH_KEY, LAST_ACTION_KEY)
 
     def __init__(
-        self, input_dim: int, observation_space: spaces.Space | None = None, *, likelihood_floor: float = LIKELIHOOD_FLOOR
+        self,
+        input_dim: int,
+        observation_space: spaces.Space | None = None,
+        *,
+        likelihood_floor: float = LIKELIHOOD_FLOOR,
+        output_map: bool = False,
     ) -> None:
         super().__init__(input_dim)
         rows, cols = _space(observation_space, MAP_KEY, 2).shape
@@ -157,7 +165,8 @@ class BeliefFilterMemory(Memory):
             raise ValueError(f"likelihood_floor must be in (0, 1), got {likelihood_floor}")
         self.map_shape = (int(rows), int(cols))
         self.likelihood_floor = float(likelihood_floor)
-        self.output_dim = ORIENTATIONS * rows * cols
+        self.output_map = bool(output_map)
+        self.output_dim = (ORIENTATIONS + self.output_map) * rows * cols
 
     def initial_state(self, batch_size: int, device: th.device | str = "cpu") -> State:
         return th.zeros(batch_size, ORIENTATIONS, *self.map_shape, device=device)
@@ -178,7 +187,7 @@ class BeliefFilterMemory(Memory):
         :param episode_starts: ``[T, B]``; the belief restarts from the prior at each 1.
         :param side_inputs: ``map`` ``[T, B, M, N]`` (or flattened), ``depth`` ``[T, B, D]``,
             ``last_action`` ``[T, B, 3]``.
-        :return: beliefs ``[T, B, 4 M N]`` and the last belief.
+        :return: beliefs ``[T, B, 4 M N]`` (then the map with ``output_map``) and the last belief.
         """
         missing = [key for key in self.side_inputs if key not in side_inputs]
         if missing:
@@ -201,10 +210,13 @@ class BeliefFilterMemory(Memory):
         for t in range(n_steps):
             belief = filter_step(belief, episode_starts[t] > 0, prior[t], moves[t], action[t], likelihood[t])
             outputs.append(belief.reshape(batch, -1))
-        return th.stack(outputs), belief
+        y = th.stack(outputs)
+        if self.output_map:
+            y = th.cat([y, free.view(n_steps, batch, rows * cols).to(y.dtype)], dim=-1)
+        return y, belief
 
     def extra_repr(self) -> str:
-        return f"map_shape={self.map_shape}, likelihood_floor={self.likelihood_floor}"
+        return f"map_shape={self.map_shape}, likelihood_floor={self.likelihood_floor}, output_map={self.output_map}"
 
 
 def belief_argmax(belief: th.Tensor) -> th.Tensor:
