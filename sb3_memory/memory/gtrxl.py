@@ -53,15 +53,15 @@ reads, so acting and training use the same ``R``.
 
 Cost (one CPU thread; ``benchmarks/gtrxl_latency.py`` and ``gtrxl_training.py``, see
 ``benchmarks/results/gtrxl.md``): with the defaults, an acting step of a MemoryPPO policy with actor
-and critic GTrXLs costs about 5x that of an LSTM-128 policy at 8 envs, and training runs at about a
-quarter of MemoryPPO-LSTM's fps. Acting is bound by the count of small tensor ops (about 37 per
-block, 7 per GRU gate). Training is bound by the matmuls: per block, forward and backward over a
-``[T=64, B=2]`` chunk take about 4.5 ms, of which the two GRU gates 2 ms (four fifths of that their
-nine matmuls, 60% of the block's FLOPs), the attention 1.8 ms (its small batched matmuls run at a
-third of the speed of the dense ones) and the MLP 0.7 ms; the dense matmuls run at about 100
-GFLOP/s. A hand-written backward of the GRU gate, fused attention (``scaled_dot_product_attention``,
-with the position term as a mask) and ``torch.compile`` (two minutes to compile, 7% faster after)
-were measured and do not pay on CPU.
+and critic GTrXLs costs about 4-5x that of an LSTM-128 policy at 8 envs, and training runs at about
+a fifth of MemoryPPO-LSTM's fps. Acting is bound by the count of small tensor ops (about 37 per
+block, 7 per GRU gate). Training is bound by the matmuls, about 11 times the LSTM's FLOPs: per
+block, forward and backward over a ``[T=64, B=2]`` chunk take about 4.5 ms, of which the two GRU
+gates 2 ms (four fifths of that their nine matmuls, over half of the block's FLOPs), the attention
+1.8 ms (its small batched matmuls run at a quarter of the speed of the dense ones, which reach about
+100 GFLOP/s) and the MLP 0.7 ms. A hand-written backward of the GRU gate (as fast as autograd's),
+fused attention (``scaled_dot_product_attention`` with the position term as a mask: slower) and
+``torch.compile`` (two minutes to compile, 7% faster after) were measured and do not pay on CPU.
 
 Storage: ``2 * n_layers * mem_len * n_heads * head_dim + mem_len`` floats per env and memory; with
 the defaults 32,832 floats = 131 kB. MemoryPPO keeps states only at chunk starts, so a rollout
