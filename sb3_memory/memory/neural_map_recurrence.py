@@ -166,7 +166,8 @@ class _Lease:
 
 class _Sizes:
     """The sizes of one call: ``gru``, ``T``, ``B``, the map's ``(H, W)``, ``C`` channels, the read's
-    ``hidden`` channels, ``L`` conv outputs, the plain write's ``net`` units; dtype and device."""
+    ``hidden`` channels, ``L`` conv outputs, the plain write's ``net`` units; dtype, device, and
+    whether inference mode is on (its buffers cannot be written outside it)."""
 
     def __init__(
         self,
@@ -180,6 +181,7 @@ class _Sizes:
         net: int,
         dtype: th.dtype,
         device: th.device,
+        inference: bool,
     ) -> None:
         cells = map_shape[0] * map_shape[1]
         self.gru, self.n_steps, self.batch, self.map_shape, self.cells, self.channels = (
@@ -661,7 +663,8 @@ def neural_map_recurrence(
     read = (weights["wc"], weights["bc"], weights["wl"], weights["bl"], weights["wq"])
     write = (weights["wg"], weights["wn"]) if gru else (weights["w1"], weights["w2"], weights["b2"])
     net = 0 if gru else weights["w1"].shape[0]
-    size = (gru, s_all.shape[0], batch, (height, width), channels, read[0].shape[1], outputs, net, s_parts.dtype, s_parts.device)
+    dims = (gru, s_all.shape[0], batch, (height, width), channels, read[0].shape[1], outputs, net)
+    size = (*dims, s_parts.dtype, s_parts.device, th.is_inference_mode_enabled())
     if th.is_grad_enabled() and not trace:
         y, final = _Recurrence.apply(size, reset_steps, keep, flat, tap, index, s_parts, map0, *read, *write)
         return y, final, None

@@ -290,6 +290,18 @@ def test_chunks_in_flight_do_not_share_buffers() -> None:
     assert th.allclose(th.autograd.grad(first, xs[0])[0], alone[0], atol=1e-6)
 
 
+def test_buffers_made_in_inference_mode_do_not_break_training() -> None:
+    # The fused loop's reused buffers: inference mode's cannot be written outside it.
+    memory = NeuralMapMemory(5, observation_space=signal_space(), **FUSED_SMALL)
+    side = random_side_inputs(6, 2, th.Generator().manual_seed(11))
+    x, starts = th.randn(6, 2, 5), th.zeros(6, 2)
+    with th.inference_mode():
+        expected, _ = memory(x, memory.initial_state(2), starts, **side)
+    y, _ = memory(x, memory.initial_state(2), starts, **side)
+    y.sum().backward()
+    assert th.allclose(y, expected)
+
+
 @pytest.mark.parametrize("write", WRITES)
 def test_the_fused_backward_passes_gradcheck(write: str) -> None:
     th.manual_seed(0)
