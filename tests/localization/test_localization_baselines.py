@@ -10,7 +10,7 @@ from sb3_memory.localization.baselines import markov_localization
 
 def test_markov_localization_is_far_above_chance_on_small_mazes() -> None:
     # A 7 x 7 maze has 17 free cells, 68 poses: chance is 1.5 %. Random walks of 15 steps localize
-    # about half of the time (100 test episodes: 0.49), of 30 steps about two thirds (0.69).
+    # more than half of the time (1000 test episodes, 50 envs: 0.591), of 30 steps more (0.781).
     short = markov_localization(7, n_episodes=48, n_envs=16)
     long = markov_localization(7, episode_length=30, n_episodes=48, n_envs=16)
     assert short.episodes == 48 and short.correct.shape == (48,)
