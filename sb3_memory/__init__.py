@@ -16,6 +16,9 @@ from sb3_memory.registration import register_envs
 if TYPE_CHECKING:
     from sb3_memory import envs
     from sb3_memory.evaluation import evaluate_meta
+    from sb3_memory.localization.baselines import markov_localization
+    from sb3_memory.localization.belief import BeliefFilterMemory
+    from sb3_memory.localization.policy import ActiveNeuralLocalizationPolicy
     from sb3_memory.memory import EgoNeuralMapMemory, GRUMemory, GTrXLMemory, LSTMMemory, Memory, NeuralMapMemory
     from sb3_memory.planning.data import MazeDataset
     from sb3_memory.planning.models import GPPN, VIN
@@ -61,6 +64,9 @@ _NAMES_BY_MODULE = {
         "MultiInputLstmPolicy",
         "NeuralMapPolicy",
     ),
+    "sb3_memory.localization.baselines": ("markov_localization",),
+    "sb3_memory.localization.belief": ("BeliefFilterMemory",),
+    "sb3_memory.localization.policy": ("ActiveNeuralLocalizationPolicy",),
     "sb3_memory.planning.data": ("MazeDataset",),
     "sb3_memory.planning.models": ("GPPN", "VIN"),
     "sb3_memory.ppo": ("MemoryPPO",),
@@ -73,6 +79,8 @@ __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 __all__ = [
     "GPPN",
     "VIN",
+    "ActiveNeuralLocalizationPolicy",
+    "BeliefFilterMemory",
     "CnnGTrXLPolicy",
     "CnnGruPolicy",
     "CnnLstmPolicy",
@@ -104,4 +112,5 @@ __all__ = [
     "__version__",
     "envs",
     "evaluate_meta",
+    "markov_localization",
 ]

@@ -14,7 +14,7 @@ import pytest
 import torch as th
 
 README = Path(__file__).resolve().parents[1] / "README.md"
-SECTIONS = ("## Swap your policy", "## Neural Maps")
+SECTIONS = ("## Swap your policy", "## Neural Maps", "## Active Neural Localization")
 
 
 def section_blocks(heading: str) -> list[str]:

@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from sb3_memory.envs.doom_mazes import DoomMazeTask, IndicatorMaze, MinotaurMaze, RepeatingMaze
     from sb3_memory.envs.goal_search import GoalSearch, GoalSearchTask
     from sb3_memory.envs.imaze import IMaze
+    from sb3_memory.envs.localization_maze import LocalizationMaze
     from sb3_memory.envs.meta_fetch import MetaFetch, MetaFetchTask
     from sb3_memory.envs.monty_hall import MontyHall
     from sb3_memory.envs.multi_reacher import MultiReacher, MultiReacherTask
@@ -40,6 +41,7 @@ _EXPORTS = {
     "GoalSearch": "sb3_memory.envs.goal_search",
     "GoalSearchTask": "sb3_memory.envs.goal_search",
     "IMaze": "sb3_memory.envs.imaze",
+    "LocalizationMaze": "sb3_memory.envs.localization_maze",
     "MetaFetch": "sb3_memory.envs.meta_fetch",
     "MetaFetchTask": "sb3_memory.envs.meta_fetch",
     "MontyHall": "sb3_memory.envs.monty_hall",
@@ -59,6 +61,7 @@ __all__ = [
     "GoalSearchTask",
     "IMaze",
     "IndicatorMaze",
+    "LocalizationMaze",
     "MetaFetch",
     "MetaFetchTask",
     "MinotaurMaze",
