@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -276,3 +277,13 @@ def test_learning_scripts_have_a_full_budget(script: str, capsys: pytest.Capture
     with pytest.raises(SystemExit) as both_exit:
         module.main(["--quick", "--full"])
     assert both_exit.value.code == 2 and "not allowed with argument" in capsys.readouterr().err
+
+
+def test_readme_table_excerpts_hold_no_top_level_heading() -> None:
+    # A "## " line inside an excerpt ends the README's own section on GitHub (the stray
+    # "## 400000 env steps ..." and "## predict against a rollout step" headings did).
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    excerpts = re.findall(r"<!-- table:(\S+) -->\n(.*?)<!-- /table:\1 -->", readme, re.S)
+    assert excerpts
+    for table, body in excerpts:
+        assert not re.search(r"^#{1,2} ", body, re.M), f"the {table} excerpt has a top-level heading"

@@ -139,7 +139,7 @@ def _predict(records: list[dict[str, Any]]) -> tuple[list[str], list[list[Any]]]
     config = records[0]["config"]
     gtrxl = distinct(json.dumps(r["config"]["gtrxl"], sort_keys=True) for r in records if "gtrxl" in r["config"])
     lines = [
-        "## predict against a rollout step",
+        "### predict against a rollout step",
         "",
         f"Seconds per call of `model.predict(obs, state, episode_start)` on {config['n_envs']} envs over the policy's "
         "share of a rollout step (`policy(obs, states, episode_starts)` as `collect_rollouts` calls it, with the "
