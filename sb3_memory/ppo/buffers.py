@@ -41,11 +41,6 @@ class MemoryRolloutSamples(NamedTuple):
     episode_starts: th.Tensor
     mask: th.Tensor
 
-    @property
-    def lstm_states(self) -> Any:
-        """The same as :attr:`memory_states`: the name ``RecurrentPPO.train`` reads."""
-        return self.memory_states
-
 
 class _ChunkedRollouts:
     """Mixin over an SB3 rollout buffer: chunk-start states and chunked minibatches."""
