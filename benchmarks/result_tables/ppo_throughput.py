@@ -31,7 +31,7 @@ PREDICT_ALGOS = ("predict-LSTM", "predict-GRU", "predict-GTrXL")
 THROUGHPUT_RATIOS: tuple[tuple[str, str, float | None], ...] = (
     ("MemoryPPO-LSTM", "RecurrentPPO-LSTM", 8.0),
     ("MemoryPPO-LSTM", "ceiling-LSTM", 0.6),
-    ("MemoryPPO-GRU", "MemoryPPO-LSTM", 0.5),
+    ("MemoryPPO-GRU", "MemoryPPO-LSTM", 1.0),
     ("MemoryPPO-GRU", "ceiling-GRU", None),
     ("RecurrentPPO-LSTM", "PPO-MlpPolicy", None),
     ("MemoryPPO-LSTM", "PPO-MlpPolicy", None),
