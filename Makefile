@@ -13,7 +13,7 @@ $(STAMP): setup.cfg pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet "$(TORCH)"
-	$(BIN)/python -m pip install --quiet -e ".[dev,mujoco,metaworld,highway,zoo]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,mujoco,metaworld,highway,zoo,ray,box2d]"
 	touch $(STAMP)
 
 install: $(STAMP)
