@@ -76,6 +76,11 @@ class MemoryActorCriticPolicy(ActorCriticPolicy):
         ``enable_critic_lstm``.
     :param shared_memory: the critic reads the actor memory's output, detached (only the actor's
         gradient trains the memory); requires ``enable_critic_memory=False``.
+    :param critic_memory_class: another memory architecture for the critic (the Asymmetric
+        Actor-Critic of thesis §7.4.2: an LSTM policy with a GTrXL value); default the actor's.
+        Needs ``enable_critic_memory=True``.
+    :param critic_memory_kwargs: options of ``critic_memory_class``; default ``memory_kwargs`` when
+        the critic's memory is the actor's class, else none.
     :param features_extractor_class: features extractor; defaults to
         :attr:`default_features_extractor_class`.
     :param kwargs: further options of ``ActorCriticPolicy``. With the default optimizer (Adam),
@@ -99,6 +104,8 @@ class MemoryActorCriticPolicy(ActorCriticPolicy):
         memory_kwargs: dict[str, Any] | None = None,
         enable_critic_memory: bool = True,
         shared_memory: bool = False,
+        critic_memory_class: type[Memory] | None = None,
+        critic_memory_kwargs: dict[str, Any] | None = None,
         features_extractor_class: type[BaseFeaturesExtractor] | None = None,
         share_features_extractor: bool = True,
         **kwargs: Any,
@@ -128,6 +135,17 @@ class MemoryActorCriticPolicy(ActorCriticPolicy):
             )
         if shared_memory and not share_features_extractor:
             raise ValueError("A shared memory needs a shared features extractor: set share_features_extractor=True.")
+        if critic_memory_class is not None or critic_memory_kwargs is not None:
+            if not enable_critic_memory:
+                raise ValueError(
+                    "critic_memory_class / critic_memory_kwargs need a critic memory: set enable_critic_memory=True."
+                )
+            critic_class = critic_memory_class or memory_class
+            if not (isinstance(critic_class, type) and issubclass(critic_class, Memory)):
+                raise ValueError(f"critic_memory_class must be a subclass of sb3_memory.memory.Memory, got {critic_class!r}")
+            check_memory_kwargs(critic_class, dict(critic_memory_kwargs or {}), where="critic_memory_kwargs")
+        self.critic_memory_class = critic_memory_class
+        self.critic_memory_kwargs = None if critic_memory_kwargs is None else dict(critic_memory_kwargs)
         # Read by _build_mlp_extractor, which the parent constructor calls.
         self.memory_class = memory_class  # type: ignore[misc]
         self.memory_kwargs = dict(memory_kwargs or {})
@@ -165,31 +183,40 @@ class MemoryActorCriticPolicy(ActorCriticPolicy):
             if fused:
                 group["foreach"] = None  # torch refuses fused and foreach together
 
-    def _make_memory(self) -> Memory:
+    def _make_memory(self, critic: bool = False) -> Memory:
         assert self.memory_class is not None
+        memory_class, memory_kwargs = self.memory_class, self.memory_kwargs
+        if critic and self.critic_memory_class is not None:
+            memory_class, memory_kwargs = self.critic_memory_class, {}
+        if critic and self.critic_memory_kwargs is not None:
+            memory_kwargs = self.critic_memory_kwargs
         # features_dim is a numpy integer for MultiDiscrete / MultiBinary spaces.
         try:
-            if self.memory_class.reads_observation:
+            if memory_class.reads_observation:
                 # Memories that read observation entries (the Neural Map's position) check the space.
-                factory: Any = self.memory_class
-                return factory(int(self.features_dim), observation_space=self.observation_space, **self.memory_kwargs)
-            return self.memory_class(int(self.features_dim), **self.memory_kwargs)
+                factory: Any = memory_class
+                return factory(int(self.features_dim), observation_space=self.observation_space, **memory_kwargs)
+            return memory_class(int(self.features_dim), **memory_kwargs)
         except TypeError as error:  # an option the memory forwards (lstm_kwargs to nn.LSTM) was refused
-            raise ValueError(
-                f"{self.memory_class.__name__} does not accept the options {sorted(self.memory_kwargs)}: {error}"
-            ) from error
+            raise ValueError(f"{memory_class.__name__} does not accept the options {sorted(memory_kwargs)}: {error}") from error
 
     def _build_mlp_extractor(self) -> None:
         # Built here, inside ActorCriticPolicy._build, so that the optimizer created there holds the
         # memory's parameters; orthogonal init (which follows) leaves the memory's own init alone.
         self.memory_actor = self._make_memory()
-        self.memory_critic = self._make_memory() if self.enable_critic_memory else None
+        self.memory_critic = self._make_memory(critic=True) if self.enable_critic_memory else None
         output_dim = self.memory_actor.output_dim
         # Without a critic memory the critic maps features to the size of the memory's output.
         self.critic = None if self.enable_critic_memory or self.shared_memory else nn.Linear(int(self.features_dim), output_dim)
         self.mlp_extractor = MlpExtractor(
             output_dim, net_arch=self.net_arch, activation_fn=self.activation_fn, device=self.device
         )
+        if self.memory_critic is not None and self.memory_critic.output_dim != output_dim:
+            # A critic memory of another width (Asymmetric Actor-Critic) gets a value net of its input size.
+            critic_nets = MlpExtractor(
+                self.memory_critic.output_dim, net_arch=self.net_arch, activation_fn=self.activation_fn, device=self.device
+            )
+            self.mlp_extractor.value_net, self.mlp_extractor.latent_dim_vf = critic_nets.value_net, critic_nets.latent_dim_vf
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -200,6 +227,8 @@ class MemoryActorCriticPolicy(ActorCriticPolicy):
             shared_memory=self.shared_memory,
             share_features_extractor=self.share_features_extractor,
         )
+        if self.critic_memory_class is not None or self.critic_memory_kwargs is not None:
+            data.update(critic_memory_class=self.critic_memory_class, critic_memory_kwargs=self.critic_memory_kwargs)
         return data
 
     # --- states --------------------------------------------------------------------------------
