@@ -1,8 +1,10 @@
-"""Markov Localization (thesis §3.4.3): the exact belief filter under random actions, vectorised over envs.
+"""Markov Localization and Active Markov Localization (thesis §3.4.3): the exact belief filter, vectorised over envs.
 
-The passive baseline of Table 3.9: the agent moves at random, filters its belief over the poses
+The baselines of Table 3.9. Markov Localization (passive): the agent moves at random, filters its belief over the poses
 with the one-hot depth model (:mod:`sb3_memory.localization.belief`), and answers the belief's
 argmax at the episode's end; the accuracy is the share of episodes whose answer is the true pose.
+Active Markov Localization chooses its actions by the expected entropy reduction
+(:class:`ActiveMarkovActions`, :mod:`~sb3_memory.localization.active_markov`).
 ``n_envs`` episodes run in lock-step (every episode of a size lasts the same number of steps): one
 batched filter step per time step, and each map's depth and move tables computed once per episode.
 
@@ -15,14 +17,24 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 import torch as th
 
 from sb3_memory.envs.localization_maze import LIKELIHOOD_FLOOR, LocalizationMaze
+from sb3_memory.localization.active_markov import ActiveMarkovSettings, action_sequences, expected_entropy, hypotheses
 from sb3_memory.localization.belief import belief_argmax, depth_likelihood, filter_step, map_tables, uniform_prior
 
-__all__ = ["LocalizationResult", "markov_localization"]
+__all__ = [
+    "ActionChooser",
+    "ActiveMarkovActions",
+    "LocalizationResult",
+    "RandomActions",
+    "active_markov_localization",
+    "localize",
+    "markov_localization",
+]
 
 
 @dataclass(frozen=True)
@@ -46,8 +58,66 @@ class LocalizationResult:
         return 1000.0 * self.seconds / max(self.episodes, 1)
 
 
-def markov_localization(
+class ActionChooser(Protocol):
+    """Picks the next action of every episode of a batch from its belief (the baselines' policies)."""
+
+    def reset(self, n_envs: int) -> None:
+        """A new batch of ``n_envs`` episodes starts."""
+
+    def __call__(self, belief: np.ndarray, depths: np.ndarray, moves: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """``[B]`` int64 actions from the beliefs ``[B, 4, M, N]`` and the maps' depth and move tables (same shape)."""
+
+
+class RandomActions:
+    """Markov Localization's policy: uniform random actions."""
+
+    def reset(self, n_envs: int) -> None:
+        pass
+
+    def __call__(self, belief: np.ndarray, depths: np.ndarray, moves: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return rng.integers(3, size=len(belief))
+
+
+class ActiveMarkovActions:
+    """Generalized Active Markov Localization's policy (:mod:`~sb3_memory.localization.active_markov`).
+
+    Each episode keeps a queue of planned actions; one whose queue is empty plans (the best of the
+    ``3 ** n_l`` sequences, its first ``n_g`` actions queued) if its belief is concentrated on at most
+    ``n_m`` poses, and acts at random otherwise. The episodes that plan at a step plan in one batch.
+
+    :param settings: ``n_l``, ``n_g``, ``n_m`` and the threshold.
+    """
+
+    def __init__(self, settings: ActiveMarkovSettings) -> None:
+        self.settings = settings
+        self.queue = np.zeros((0, settings.greediness), dtype=np.int64)
+        self.queued = np.zeros(0, dtype=np.int64)
+        self.plans = 0
+
+    def reset(self, n_envs: int) -> None:
+        self.queue = np.zeros((n_envs, self.settings.greediness), dtype=np.int64)
+        self.queued = np.zeros(n_envs, dtype=np.int64)  # actions left in each queue, taken from the end
+
+    def __call__(self, belief: np.ndarray, depths: np.ndarray, moves: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        settings = self.settings
+        actions = rng.integers(3, size=len(belief))
+        poses, weights, concentrated = hypotheses(belief, settings.concentration, settings.threshold)
+        plan = np.flatnonzero((self.queued == 0) & concentrated)
+        if len(plan):
+            expected = expected_entropy(poses[plan], weights[plan], depths[plan], moves[plan], settings.look_ahead)
+            best = action_sequences(settings.look_ahead)[expected.argmin(axis=1), : settings.greediness]
+            self.queue[plan] = best[:, ::-1]  # reversed: the next action is the last one queued
+            self.queued[plan] = settings.greediness
+            self.plans += len(plan)
+        take = np.flatnonzero(self.queued > 0)
+        self.queued[take] -= 1
+        actions[take] = self.queue[take, self.queued[take]]
+        return actions
+
+
+def localize(
     maze_size: int,
+    choose: ActionChooser,
     *,
     episode_length: int | None = None,
     n_episodes: int = 100,
@@ -55,9 +125,9 @@ def markov_localization(
     split: str = "test",
     seed: int = 0,
 ) -> LocalizationResult:
-    """Play ``n_episodes`` of Markov Localization in :class:`LocalizationMaze` mazes.
+    """Play ``n_episodes`` of :class:`LocalizationMaze` with the exact filter and the actions of ``choose``.
 
-    :param maze_size: the map side (7, 15 or 21 in Table 3.9).
+    :param maze_size: the map side (7, 15 or 21 in Table 3.9). :param choose: the policy.
     :param episode_length: steps per episode; None gives the env's default (the short setting).
     :param n_episodes: episodes to play. :param n_envs: episodes run at once.
     :param split: the mazes: ``"test"`` (the held-out set, as the thesis scores) or ``"train"``.
@@ -76,10 +146,12 @@ def markov_localization(
         observations = [env.reset(seed=seed + played + i)[0] for i, env in enumerate(batch)]
         free = th.as_tensor(np.stack([obs["map"] for obs in observations]) > 0.5)
         depths, moves = map_tables(free)  # once per episode: the map does not change within it
+        depths_np, moves_np = depths.numpy(), moves.numpy()
         prior = uniform_prior(free)
         belief = th.zeros_like(prior)
         restart = th.ones(len(batch), dtype=th.bool)
         action = th.full((len(batch),), -1, dtype=th.int64)
+        choose.reset(len(batch))
         poses = None
         for t in range(batch[0].episode_length + 1):
             observed = th.as_tensor(np.stack([obs["depth"] for obs in observations]).argmax(-1))
@@ -87,7 +159,7 @@ def markov_localization(
             if t == batch[0].episode_length:
                 break
             restart = th.zeros_like(restart)
-            action = th.as_tensor(rng.integers(3, size=len(batch)))
+            action = th.as_tensor(choose(belief.numpy(), depths_np, moves_np, rng))
             steps = [env.step(int(a)) for env, a in zip(batch, action.tolist(), strict=True)]
             observations = [step[0] for step in steps]
             poses = np.stack([step[4]["pose"] for step in steps])
@@ -97,3 +169,17 @@ def markov_localization(
     seconds = time.perf_counter() - start
     hits = np.concatenate(correct)
     return LocalizationResult(accuracy=float(hits.mean()), episodes=len(hits), seconds=seconds, correct=hits)
+
+
+def markov_localization(maze_size: int, **kwargs: Any) -> LocalizationResult:
+    """Markov Localization: :func:`localize` with random actions (keyword arguments as there)."""
+    return localize(maze_size, RandomActions(), **kwargs)
+
+
+def active_markov_localization(maze_size: int, settings: ActiveMarkovSettings | None = None, **kwargs: Any) -> LocalizationResult:
+    """Generalized Active Markov Localization: :func:`localize` with :class:`ActiveMarkovActions`.
+
+    :param settings: ``n_l``, ``n_g``, ``n_m`` (default ``n_l=5, n_g=1, n_m=10``).
+    :param kwargs: as :func:`localize` (``episode_length``, ``n_episodes``, ``n_envs``, ``split``, ``seed``).
+    """
+    return localize(maze_size, ActiveMarkovActions(settings or ActiveMarkovSettings()), **kwargs)
