@@ -15,6 +15,7 @@ from sb3_memory.registration import register_envs
 
 if TYPE_CHECKING:
     from sb3_memory import envs
+    from sb3_memory.distill import ActorLearnerDistillation
     from sb3_memory.evaluation import evaluate_meta
     from sb3_memory.localization.baselines import markov_localization
     from sb3_memory.localization.belief import BeliefFilterMemory
@@ -47,6 +48,7 @@ register_envs()
 
 # Module -> the public names imported from it on first use.
 _NAMES_BY_MODULE = {
+    "sb3_memory.distill": ("ActorLearnerDistillation",),
     "sb3_memory.evaluation": ("evaluate_meta",),
     "sb3_memory.memory": ("EgoNeuralMapMemory", "GRUMemory", "GTrXLMemory", "LSTMMemory", "Memory", "NeuralMapMemory"),
     "sb3_memory.policies": (
@@ -80,6 +82,7 @@ __all__ = [
     "GPPN",
     "VIN",
     "ActiveNeuralLocalizationPolicy",
+    "ActorLearnerDistillation",
     "BeliefFilterMemory",
     "CnnGTrXLPolicy",
     "CnnGruPolicy",
