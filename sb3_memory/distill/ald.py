@@ -319,9 +319,9 @@ class ActorLearnerDistillation(BaseAlgorithm):
             if learner.n_updates % self.learner_target_update == 0:
                 runner.set_parameters(cpu_parameters(self.learner))
 
-        def on_env_step() -> bool:
+        def on_env_step(dones: np.ndarray, infos: list[dict[str, Any]]) -> bool:
             self.num_timesteps += self.env.num_envs  # type: ignore[union-attr]
-            callback.update_locals(locals())
+            callback.update_locals({"dones": dones, "infos": infos})
             return callback.on_step()
 
         iteration = 0

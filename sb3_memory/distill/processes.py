@@ -47,14 +47,28 @@ from sb3_memory.policies import MemoryActorCriticPolicy, MemoryStates
 
 
 def policy_outputs(
-    policy: MemoryActorCriticPolicy, obs: Any, states: MemoryStates, episode_starts: th.Tensor, return_state: bool = False
+    policy: MemoryActorCriticPolicy,
+    obs: Any,
+    states: MemoryStates,
+    episode_starts: th.Tensor,
+    return_state: bool = False,
+    value_into_memory: bool = False,
 ) -> tuple[Distribution, th.Tensor, MemoryStates]:
     """Action distribution, values ``[T * B]`` and new states of a policy on time-major flat inputs.
 
     :param obs: ``[T * B, ...]`` (a dict of those for Dict spaces).
     :param states: the states at the chunk starts, batch ``B``.
     :param episode_starts: ``[T * B]``.
+    :param value_into_memory: with a shared memory (``shared_lstm=True``) let the value's gradient
+        into the memory, which MemoryPPO's policies cut: value distillation (eq. 7.2) is there to
+        shape the actor's representation.
     """
+    if value_into_memory and policy.shared_memory:
+        features = policy.extract_features(obs)
+        memory_out, new_state = policy._run_memory(policy.memory_actor, features, states.pi, episode_starts, return_state, obs)
+        latent_pi, latent_vf = policy.mlp_extractor(memory_out)
+        distribution = policy._get_action_dist_from_latent(latent_pi)
+        return distribution, policy.value_net(latent_vf).flatten(), MemoryStates(new_state, ())
     latent_pi, latent_vf, new_states = policy._latents(obs, states, episode_starts, return_state=return_state)
     return policy._get_action_dist_from_latent(latent_pi), policy.value_net(latent_vf).flatten(), new_states
 
@@ -130,8 +144,10 @@ class ActorProcess:
     def set_parameters(self, parameters: dict[str, th.Tensor]) -> None:
         load_parameters(self.policy, parameters)
 
-    def collect(self, n_steps: int, seq_len: int, on_step: Callable[[], bool] | None = None) -> Segment | None:
-        """Act ``n_steps`` steps in every env; None if ``on_step`` (the callbacks) stopped training."""
+    def collect(
+        self, n_steps: int, seq_len: int, on_step: Callable[[np.ndarray, list[dict[str, Any]]], bool] | None = None
+    ) -> Segment | None:
+        """Act ``n_steps`` steps in every env; None if ``on_step(dones, infos)`` (the callbacks) stopped training."""
         start = time.perf_counter()
         device = self.policy.device
         observations, actions, rewards, starts, log_probs, parameters, chunk_states = [], [], [], [], [], [], []
@@ -167,7 +183,7 @@ class ActorProcess:
             log_probs.append(log_prob.cpu())
             parameters.append(distribution_parameters(distribution).cpu())
             self.last_obs, self.last_starts, self.states = new_obs, dones.astype(np.float32), new_states
-            if on_step is not None and not on_step():
+            if on_step is not None and not on_step(dones, infos):
                 return None
         observations.append(obs_as_tensor(self.last_obs, device))  # type: ignore[arg-type]
         starts.append(th.as_tensor(self.last_starts))
@@ -513,7 +529,8 @@ class Distiller:
         device = actor.device
         flat = lambda x: x.reshape(-1, *x.shape[2:]).to(device)  # noqa: E731
         states = MemoryStates(*(map_state(lambda x: x.to(device), part) for part in batch.actor_states))
-        distribution, values, _ = policy_outputs(actor, map_state(flat, batch.observations), states, flat(batch.episode_starts))
+        obs, starts = map_state(flat, batch.observations), flat(batch.episode_starts)
+        distribution, values, _ = policy_outputs(actor, obs, states, starts, value_into_memory=True)
         teacher = torch_distribution(flat(batch.learner_parameters), actor.action_space)
         real = th.ones_like(values, dtype=th.bool)
         policy_loss = policy_distillation(distribution.distribution, teacher, real)
