@@ -454,7 +454,7 @@ class Learner:
                 th.nn.utils.clip_grad_norm_(learner.parameters(), s.max_grad_norm)
                 learner.optimizer.step()
                 parameters_changed(learner)
-                history.append([float(x) for x in terms])
+                history.append([float(x.detach()) for x in terms])
                 self.n_updates += 1
                 self.agent_steps += int(index.numel() * batch.rewards.shape[0])
                 if on_step is not None:
@@ -543,7 +543,11 @@ class Distiller:
         loss, policy_loss, value_loss = self.loss(batch)
         parameters = list(self.actor.parameters())
         grads = th.autograd.grad(loss, parameters, allow_unused=True)
-        stats = {"distill_loss": float(loss), "policy_distill_loss": float(policy_loss), "value_distill_loss": float(value_loss)}
+        stats = {
+            "distill_loss": float(loss.detach()),
+            "policy_distill_loss": float(policy_loss.detach()),
+            "value_distill_loss": float(value_loss.detach()),
+        }
         return [None if g is None else g.detach().cpu() for g in grads], stats
 
     def apply(self, gradients: list[th.Tensor | None], n_steps: int) -> None:

@@ -1,0 +1,212 @@
+"""Actor-Learner Distillation against its actor and learner alone and Asymm. AC (thesis Fig. 7.1, 7.3, 7.4, 7.7).
+
+Table ``distill`` (raw results in ``results/raw/distill/``). Every cell of the grid env x method x
+seed trains for the env's budget of env steps and records, per window of ``window`` env steps, the
+success rate of the training episodes that ended in it (stochastic actions, as the thesis's
+curves) and the wall-clock seconds at its end; and the actor's env steps per second while acting
+and the share of the run the learner spent not learning (the table under Fig. 7.1).
+
+Methods (the thesis's models scaled down to two CPU cores; the GTrXL as in ``gtrxl_sample_efficiency``):
+
+* ``LSTM``: MemoryPPO with a 32-unit LSTM (the thesis's I-Maze actor), its critic sharing the memory;
+* ``GTrXL``: MemoryPPO with a 2-layer GTrXL (``d_model=64``, 4 heads x 16, ``mem_len=64``), shared;
+* ``Asymm. AC``: MemoryPPO with the LSTM policy and a GTrXL critic (``critic_memory_class``);
+* ``ALD``: :class:`~sb3_memory.ActorLearnerDistillation`, the LSTM as actor and the GTrXL as learner,
+  one process (``backend="local"``), DpRL ratio 1, ``alpha_V = 0.1``;
+* ablations on 9x9 only: ``ALD (DpRL 4)`` (Fig. 7.3) and ``ALD (no value distill.)`` (Fig. 7.7 left).
+
+All share the PPO settings of :class:`Config`. Wall-clock is measured in one process per run with one
+torch thread, the runs one after the other (``--workers 1``), on a CPU shared with other work: the
+ratios between methods are what the table reports.
+
+Run (from the repository root)::
+
+    python benchmarks/distill.py            # I-Maze 9x9, 3 seeds: about an hour on 2 cores
+    python benchmarks/distill.py --quick    # a few minutes
+    python benchmarks/distill.py --full     # the thesis's scale (10M steps, 9x9, 15x15, Meta-Fetch): days
+    python benchmarks/regenerate.py --tables distill
+
+A rerun skips the cells already recorded with the same config (see :mod:`harness`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from common import RAW
+from harness import Cell, grid, memory_ppo, run_grid
+
+TABLE = "distill"
+
+TRANSFORMER = dict(d_model=64, n_layers=2, n_heads=4, head_dim=16, mlp_dim=128, mem_len=64)
+LSTM = dict(lstm_hidden_size=32, enable_critic_lstm=False, shared_lstm=True)
+GTRXL = dict(memory_kwargs=TRANSFORMER, enable_critic_memory=False, shared_memory=True)
+#: Method -> (kind, options). ``ppo``: (policy, policy_kwargs); ``ald``: ActorLearnerDistillation options.
+METHODS: dict[str, tuple[str, dict[str, Any]]] = {
+    "LSTM": ("ppo", dict(policy="MlpLstmPolicy", policy_kwargs=LSTM)),
+    "GTrXL": ("ppo", dict(policy="MlpGTrXLPolicy", policy_kwargs=GTRXL)),
+    "Asymm. AC": (
+        "ppo",
+        dict(
+            policy="MlpLstmPolicy",
+            policy_kwargs=dict(lstm_hidden_size=32, critic_memory_class="GTrXLMemory", critic_memory_kwargs=TRANSFORMER),
+        ),
+    ),
+    "ALD": ("ald", dict(dprl_ratio=1.0, value_distill_coef=0.1)),
+    "ALD (DpRL 4)": ("ald", dict(dprl_ratio=4.0, value_distill_coef=0.1)),
+    "ALD (no value distill.)": ("ald", dict(dprl_ratio=1.0, value_distill_coef=0.0)),
+}
+MAIN = ["LSTM", "GTrXL", "Asymm. AC", "ALD"]
+ENVS: dict[str, dict[str, Any]] = {"sb3_memory/IMaze-v0": {}, "sb3_memory/IMaze15-v0": {}, "sb3_memory/MetaFetch-v0": {}}
+BUDGETS = {"sb3_memory/IMaze-v0": 150_000, "sb3_memory/IMaze15-v0": 150_000, "sb3_memory/MetaFetch-v0": 150_000}
+QUICK_BUDGETS = {env: 8_192 for env in ENVS}
+FULL_BUDGETS = {env: 10_000_000 for env in ENVS}
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """The settings every cell shares (the table header prints them)."""
+
+    n_envs: int = 16
+    n_steps: int = 128
+    batch_size: int = 256
+    seq_len: int = 64
+    n_epochs: int = 4
+    learning_rate: float = 3e-4
+    distill_learning_rate: float = 1e-3
+    ent_coef: float = 0.01
+    gamma: float = 0.99
+    window: int = 10_000
+    device: str = "cpu"
+
+
+def _resolve(policy_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """Memory classes named by string (so that records stay JSON) -> the classes."""
+    import sb3_memory.memory as memories
+
+    return {k: getattr(memories, v) if k == "critic_memory_class" else v for k, v in policy_kwargs.items()}
+
+
+def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
+    """Train one cell; return its curve and timings (module level: it runs in a worker process)."""
+    import time
+
+    import numpy as np
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_util import make_vec_env
+
+    import sb3_memory.envs  # noqa: F401  (registers the ids)
+    from sb3_memory import ActorLearnerDistillation
+
+    settings = Config(**config)
+    kind, options = METHODS[cell.policy]
+
+    class Curve(BaseCallback):
+        """Success of the episodes ending in each window, the wall time at its end, acting time."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.window_end: list[int] = []
+            self.seconds: list[float] = []
+            self.success: list[float | None] = []
+            self._current: list[float] = []
+            self.acting = 0.0
+
+        def _on_training_start(self) -> None:
+            self.start = time.perf_counter()
+
+        def _on_rollout_start(self) -> None:
+            self._rollout_start = time.perf_counter()
+
+        def _on_rollout_end(self) -> None:
+            self.acting += time.perf_counter() - self._rollout_start
+
+        def _on_step(self) -> bool:
+            for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
+                if done:
+                    self._current.append(float(info["success"]))
+            if self.num_timesteps >= (len(self.window_end) + 1) * settings.window:
+                self.window_end.append(self.num_timesteps)
+                self.seconds.append(time.perf_counter() - self.start)
+                self.success.append(float(np.mean(self._current)) if self._current else None)
+                self._current = []
+            return True
+
+    curve = Curve()
+    env = make_vec_env(cell.env_id, n_envs=settings.n_envs, seed=cell.seed, env_kwargs=ENVS[cell.env_id])
+    start = time.perf_counter()
+    if kind == "ppo":
+        model = memory_ppo(options["policy"], env, settings, _resolve(options["policy_kwargs"]), cell.seed)
+        model.learn(cell.budget, callback=curve)
+        seconds = time.perf_counter() - start
+        actor_sps = model.num_timesteps / curve.acting
+        learner_idle = curve.acting / seconds  # MemoryPPO learns only between rollouts
+    else:
+        model = ActorLearnerDistillation(
+            "MlpLstmPolicy",
+            env,
+            learner_policy="MlpGTrXLPolicy",
+            policy_kwargs=LSTM,
+            learner_policy_kwargs=GTRXL,
+            n_steps=settings.n_steps,
+            seq_len=settings.seq_len,
+            learning_rate=settings.learning_rate,
+            distill_learning_rate=settings.distill_learning_rate,
+            n_epochs=settings.n_epochs,
+            batch_size=settings.batch_size,
+            distill_batch_size=settings.batch_size,
+            ent_coef=settings.ent_coef,
+            gamma=settings.gamma,
+            seed=cell.seed,
+            device=settings.device,
+            **options,
+        )
+        model.learn(cell.budget, callback=curve)
+        seconds = time.perf_counter() - start
+        actor_sps = model.timings["actor_steps_per_second"]
+        learner_idle = model.timings["learner_idle_fraction"]
+    env.close()
+    return {
+        "window_end": curve.window_end,
+        "window_seconds": curve.seconds,
+        "success": curve.success,
+        "seconds": seconds,
+        "fps": model.num_timesteps / seconds,
+        "actor_steps_per_second": actor_sps,
+        "learner_idle_fraction": learner_idle,
+        "dprl_ratio": model.timings.get("dprl_ratio") if kind == "ald" else None,
+        "method": {"kind": kind, **options},
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    budget = parser.add_mutually_exclusive_group()
+    budget.add_argument("--quick", action="store_true", help=f"budgets {QUICK_BUDGETS} (a few minutes)")
+    budget.add_argument("--full", action="store_true", help=f"the thesis's scale: budgets {FULL_BUDGETS} (days on 2 cores)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--envs", nargs="+", default=["sb3_memory/IMaze-v0"], choices=list(ENVS))
+    parser.add_argument("--methods", nargs="+", default=MAIN, choices=list(METHODS))
+    parser.add_argument("--budget", type=int, default=None, help="env steps per run (default: the env's budget)")
+    parser.add_argument("--workers", type=int, default=1, help="parallel processes (default 1: wall-clock is compared)")
+    parser.add_argument("--out", type=Path, default=RAW / TABLE)
+    args = parser.parse_args(argv)
+    budgets = QUICK_BUDGETS if args.quick else FULL_BUDGETS if args.full else BUDGETS
+    if args.budget is not None:
+        budgets = {env: args.budget for env in ENVS}
+    config = dataclasses.asdict(
+        Config(window=2_048, n_envs=8, n_steps=64) if args.quick else Config(window=100_000) if args.full else Config()
+    )
+    # Seed-major order: an interrupted run has whole seeds of every method.
+    cells = sorted(
+        grid(args.envs, args.methods, args.seeds, budgets), key=lambda c: (c.env_id, c.seed, args.methods.index(c.policy))
+    )
+    run_grid(cells, train_cell, table=TABLE, kind="learning", config=config, out=args.out, workers=args.workers)
+
+
+if __name__ == "__main__":
+    main()
