@@ -15,6 +15,7 @@ from sb3_memory.registration import register_envs
 
 if TYPE_CHECKING:
     from sb3_memory import envs
+    from sb3_memory.cemrl import CEMRL
     from sb3_memory.distill import ActorLearnerDistillation
     from sb3_memory.evaluation import evaluate_meta
     from sb3_memory.localization.baselines import markov_localization
@@ -48,6 +49,7 @@ register_envs()
 
 # Module -> the public names imported from it on first use.
 _NAMES_BY_MODULE = {
+    "sb3_memory.cemrl": ("CEMRL",),
     "sb3_memory.distill": ("ActorLearnerDistillation",),
     "sb3_memory.evaluation": ("evaluate_meta",),
     "sb3_memory.memory": ("EgoNeuralMapMemory", "GRUMemory", "GTrXLMemory", "LSTMMemory", "Memory", "NeuralMapMemory"),
@@ -79,6 +81,7 @@ _EXPORTS = {"envs": "sb3_memory.envs"} | {name: module for module, names in _NAM
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 __all__ = [
+    "CEMRL",
     "GPPN",
     "VIN",
     "ActiveNeuralLocalizationPolicy",
