@@ -30,6 +30,7 @@ __all__ = [
     "ActionChooser",
     "ActiveMarkovActions",
     "LocalizationResult",
+    "PolicyActions",
     "RandomActions",
     "active_markov_localization",
     "localize",
@@ -64,8 +65,11 @@ class ActionChooser(Protocol):
     def reset(self, n_envs: int) -> None:
         """A new batch of ``n_envs`` episodes starts."""
 
-    def __call__(self, belief: np.ndarray, depths: np.ndarray, moves: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """``[B]`` int64 actions from the beliefs ``[B, 4, M, N]`` and the maps' depth and move tables (same shape)."""
+    def __call__(
+        self, belief: th.Tensor, free: th.Tensor, depths: th.Tensor, moves: th.Tensor, rng: np.random.Generator
+    ) -> np.ndarray:
+        """``[B]`` int64 actions from the beliefs ``[B, 4, M, N]``, the maps ``[B, M, N]`` (bool, True free)
+        and their depth and move tables (``[B, 4, M, N]``, :func:`~sb3_memory.localization.belief.map_tables`)."""
 
 
 class RandomActions:
@@ -74,7 +78,9 @@ class RandomActions:
     def reset(self, n_envs: int) -> None:
         pass
 
-    def __call__(self, belief: np.ndarray, depths: np.ndarray, moves: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def __call__(
+        self, belief: th.Tensor, free: th.Tensor, depths: th.Tensor, moves: th.Tensor, rng: np.random.Generator
+    ) -> np.ndarray:
         return rng.integers(3, size=len(belief))
 
 
@@ -98,10 +104,13 @@ class ActiveMarkovActions:
         self.queue = np.zeros((n_envs, self.settings.greediness), dtype=np.int64)
         self.queued = np.zeros(n_envs, dtype=np.int64)  # actions left in each queue, taken from the end
 
-    def __call__(self, belief: np.ndarray, depths: np.ndarray, moves: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def __call__(
+        self, belief: th.Tensor, free: th.Tensor, depths: th.Tensor, moves: th.Tensor, rng: np.random.Generator
+    ) -> np.ndarray:
         settings = self.settings
         actions = rng.integers(3, size=len(belief))
-        poses, weights, concentrated = hypotheses(belief, settings.concentration, settings.threshold)
+        poses, weights, concentrated = hypotheses(belief.numpy(), settings.concentration, settings.threshold)
+        depths, moves = depths.numpy(), moves.numpy()
         plan = np.flatnonzero((self.queued == 0) & concentrated)
         if len(plan):
             expected = expected_entropy(poses[plan], weights[plan], depths[plan], moves[plan], settings.look_ahead)
@@ -113,6 +122,31 @@ class ActiveMarkovActions:
         self.queued[take] -= 1
         actions[take] = self.queue[take, self.queued[take]]
         return actions
+
+
+class PolicyActions:
+    """The Active Neural Localizer's actions: a trained :class:`~sb3_memory.localization.policy.ActiveNeuralLocalizationPolicy`
+    read on the filter's belief (the policy's own memory is this filter, so the belief is the one it would compute).
+
+    :param policy: the trained policy (``model.policy``). :param deterministic: the most likely action, not a sample.
+    """
+
+    def __init__(self, policy: Any, deterministic: bool = False) -> None:
+        self.policy = policy
+        self.deterministic = deterministic
+
+    def reset(self, n_envs: int) -> None:
+        pass
+
+    @th.no_grad()
+    def __call__(
+        self, belief: th.Tensor, free: th.Tensor, depths: th.Tensor, moves: th.Tensor, rng: np.random.Generator
+    ) -> np.ndarray:
+        device = self.policy.device
+        memory_output = th.cat([belief.reshape(len(belief), -1), free.reshape(len(free), -1).to(belief.dtype)], dim=1)
+        latent = self.policy.mlp_extractor.forward_actor(memory_output.to(device))
+        distribution = self.policy._get_action_dist_from_latent(latent)
+        return distribution.get_actions(deterministic=self.deterministic).cpu().numpy()
 
 
 def localize(
@@ -146,7 +180,6 @@ def localize(
         observations = [env.reset(seed=seed + played + i)[0] for i, env in enumerate(batch)]
         free = th.as_tensor(np.stack([obs["map"] for obs in observations]) > 0.5)
         depths, moves = map_tables(free)  # once per episode: the map does not change within it
-        depths_np, moves_np = depths.numpy(), moves.numpy()
         prior = uniform_prior(free)
         belief = th.zeros_like(prior)
         restart = th.ones(len(batch), dtype=th.bool)
@@ -159,7 +192,7 @@ def localize(
             if t == batch[0].episode_length:
                 break
             restart = th.zeros_like(restart)
-            action = th.as_tensor(choose(belief.numpy(), depths_np, moves_np, rng))
+            action = th.as_tensor(choose(belief, free, depths, moves, rng))
             steps = [env.step(int(a)) for env, a in zip(batch, action.tolist(), strict=True)]
             observations = [step[0] for step in steps]
             poses = np.stack([step[4]["pose"] for step in steps])

@@ -1,0 +1,252 @@
+"""Active Neural Localization against Markov and Active Markov Localization on 2D mazes (thesis Table 3.9), at a CPU budget.
+
+Table ``localization`` (raw results in ``results/raw/localization/``). Every method plays episodes
+of :class:`~sb3_memory.envs.localization_maze.LocalizationMaze` on the held-out test mazes
+(``split="test"``) with the exact belief filter of the one-hot depth model, through one loop
+(:func:`sb3_memory.localization.baselines.localize`: ``n_envs`` episodes in lock-step); only the
+action choice differs, so the times per 1000 episodes compare the methods on one footing:
+
+* ``Markov``: random actions (one cell per maze size x episode length x seed);
+* ``AML n_l=.. n_g=.. n_m=..``: generalized Active Markov Localization, every setting of the
+  thesis's sweep (n_l in {1, 5, 10}, n_g in {1, n_l}, n_m in {5, 10}; its n_l = 15 enumerates
+  3^15 = 14M sequences per plan, out of reach here). A setting is first run on ``probe`` episodes;
+  one whose time per 1000 episodes would exceed ``aml_cap_seconds`` is recorded as over the cap and
+  stops there. The table builder picks AML (fast) and AML (slow) from these runs by runtime, as the
+  thesis does (see ``result_tables/localization.py``);
+* ``ANL``: the Active Neural Localizer (:class:`~sb3_memory.localization.policy.ActiveNeuralLocalizationPolicy`)
+  trained by MemoryPPO on the training mazes of one size at the short episode length, with the
+  env's reward (the belief at the true pose after each step, the thesis's reward for localizing
+  early), then scored at both episode lengths of the size with sampled actions.
+
+Seed ``s`` of every method plays the test episodes whose env seeds start at ``1000 s``, so the
+methods meet the same mazes and start poses. A cell's ``budget`` is its episodes (baselines) or
+training steps (ANL).
+
+Run (from the repository root)::
+
+    python benchmarks/localization.py            # sizes 7, 15, 21; about an hour on 2 cores
+    python benchmarks/localization.py --quick    # 7x7 only, tiny budgets: a minute
+    python benchmarks/localization.py --full     # 1000 episodes per AML setting, ANL 10x longer: many hours
+    python benchmarks/regenerate.py --tables localization
+
+A rerun skips the cells already recorded with the same config (see :mod:`harness`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from common import RAW
+from harness import Cell, run_grid
+
+TABLE = "localization"
+#: Episode lengths of thesis Table 3.9 by maze size (the short, then the long setting).
+EPISODE_LENGTHS = {7: (15, 30), 15: (20, 40), 21: (30, 60)}
+#: The generalized AML sweep of thesis §3.4.3 that a CPU affords: (n_l, n_g, n_m).
+AML_SETTINGS = [(n_l, n_g, n_m) for n_l in (1, 5, 10) for n_g in sorted({1, n_l}) for n_m in (5, 10)]
+#: Test episodes of one seed start at env seed ``EPISODE_SEED_STRIDE * seed``.
+EPISODE_SEED_STRIDE = 1000
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """The settings every cell shares (the table header prints them)."""
+
+    sizes: tuple[int, ...] = (7, 15, 21)
+    n_envs: int = 50  # episodes in lock-step when scoring
+    markov_episodes: int = 1000
+    markov_seeds: tuple[int, ...] = (0, 1, 2)
+    aml_episodes: int = 100
+    aml_seeds: tuple[int, ...] = (0, 1)
+    aml_probe: int = 8
+    aml_cap_seconds: float = 1200.0  # per 1000 episodes
+    anl_seeds: tuple[int, ...] = (0, 1)
+    anl_steps: tuple[int, ...] = (300_000, 150_000, 100_000)  # per size, in the order of ``sizes``
+    anl_episodes: int = 1000
+    n_train_envs: int = 16
+    n_steps: int = 60
+    batch_size: int = 480
+    n_epochs: int = 4
+    learning_rate: float = 3e-4
+    ent_coef: float = 0.01
+    gamma: float = 0.99
+    conv_channels: int = 16
+    hidden_size: int = 256
+    device: str = "cpu"
+
+
+QUICK = dict(
+    sizes=(7,),
+    n_envs=16,
+    markov_episodes=64,
+    markov_seeds=(0,),
+    aml_episodes=16,
+    aml_seeds=(0,),
+    aml_probe=8,
+    anl_seeds=(0,),
+    anl_steps=(4_000,),
+    anl_episodes=32,
+)
+QUICK_AML = [(1, 1, 5), (5, 5, 5)]
+#: Toward the thesis's scale: 1000 episodes per AML setting, 3 seeds, ANL 10x longer (many hours on 2 cores).
+FULL = dict(
+    aml_episodes=1000,
+    aml_seeds=(0, 1, 2),
+    anl_seeds=(0, 1, 2),
+    anl_steps=(3_000_000, 1_500_000, 1_000_000),
+    aml_cap_seconds=20_000.0,
+)
+
+
+def _label(size: int, length: int) -> str:
+    return f"maze{size}-L{length}"
+
+
+def _parse(label: str) -> tuple[int, int]:
+    size, length = label.removeprefix("maze").split("-L")
+    return int(size), int(length)
+
+
+def _result(result: Any) -> dict[str, Any]:
+    return {
+        "accuracy": result.accuracy,
+        "episodes": result.episodes,
+        "seconds": result.seconds,
+        "seconds_per_1000": result.seconds_per_1000,
+        "correct": [int(c) for c in result.correct],
+    }
+
+
+def run_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
+    """One cell: a baseline's episodes, or an ANL training run and its scoring (module level: runs in a worker)."""
+    import time
+
+    import torch as th
+
+    from sb3_memory.localization.active_markov import ActiveMarkovSettings
+    from sb3_memory.localization.baselines import ActiveMarkovActions, PolicyActions, localize, markov_localization
+
+    settings = Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in config.items()})
+    first = EPISODE_SEED_STRIDE * cell.seed
+    if cell.policy == "Markov":
+        size, length = _parse(cell.env_id)
+        return _result(
+            markov_localization(size, episode_length=length, n_episodes=cell.budget, n_envs=settings.n_envs, seed=first)
+        )
+    if cell.policy.startswith("AML"):
+        size, length = _parse(cell.env_id)
+        n_l, n_g, n_m = (int(part.split("=")[1]) for part in cell.policy.split()[1:])
+        aml = ActiveMarkovSettings(n_l, n_g, n_m)
+        probe = localize(
+            size,
+            ActiveMarkovActions(aml),
+            episode_length=length,
+            n_episodes=settings.aml_probe,
+            n_envs=settings.n_envs,
+            seed=first,
+        )
+        if probe.seconds_per_1000 > settings.aml_cap_seconds or cell.budget <= settings.aml_probe:
+            return {**_result(probe), "over_cap": probe.seconds_per_1000 > settings.aml_cap_seconds}
+        rest = localize(
+            size,
+            ActiveMarkovActions(aml),
+            episode_length=length,
+            n_episodes=cell.budget - settings.aml_probe,
+            n_envs=settings.n_envs,
+            seed=first + settings.aml_probe,
+        )
+        correct = [*probe.correct.tolist(), *rest.correct.tolist()]
+        seconds = probe.seconds + rest.seconds
+        return {
+            "accuracy": sum(correct) / len(correct),
+            "episodes": len(correct),
+            "seconds": seconds,
+            "seconds_per_1000": 1000 * seconds / len(correct),
+            "correct": [int(c) for c in correct],
+            "over_cap": False,
+        }
+    # ANL: train on the training mazes at the short length, score on the test mazes at both lengths.
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_memory import MemoryPPO
+    from sb3_memory.localization.policy import ActiveNeuralLocalizationPolicy
+
+    size = int(cell.env_id.removeprefix("maze"))
+    short, long = EPISODE_LENGTHS[size]
+    env = make_vec_env(
+        "sb3_memory/LocalizationMaze-v0", n_envs=settings.n_train_envs, seed=cell.seed, env_kwargs=dict(maze_size=size)
+    )
+    model = MemoryPPO(
+        ActiveNeuralLocalizationPolicy,
+        env,
+        n_steps=settings.n_steps,
+        batch_size=settings.batch_size,
+        n_epochs=settings.n_epochs,
+        seq_len=short,
+        learning_rate=settings.learning_rate,
+        ent_coef=settings.ent_coef,
+        gamma=settings.gamma,
+        seed=cell.seed,
+        device=settings.device,
+        policy_kwargs=dict(conv_channels=settings.conv_channels, hidden_size=settings.hidden_size),
+    )
+    start = time.perf_counter()
+    model.learn(cell.budget)
+    train_seconds = time.perf_counter() - start
+    env.close()
+    scores = {}
+    for length in (short, long):
+        th.manual_seed(cell.seed)
+        result = localize(
+            size,
+            PolicyActions(model.policy),
+            episode_length=length,
+            n_episodes=settings.anl_episodes,
+            n_envs=settings.n_envs,
+            seed=first,
+        )
+        scores[str(length)] = _result(result)
+    return {"train_seconds": train_seconds, "train_steps": int(model.num_timesteps), "by_length": scores}
+
+
+def cells(config: Config, aml_settings: Sequence[tuple[int, int, int]]) -> list[tuple[str, list[Cell]]]:
+    """The grid as ``(record kind, cells)`` groups in the order they run: Markov, the AML settings of small
+    look-ahead, ANL, then the AML settings of look-ahead 10 (the costly ones last)."""
+    markov, cheap, costly, anl = [], [], [], []
+    for size, steps in zip(config.sizes, config.anl_steps, strict=True):
+        for length in EPISODE_LENGTHS[size]:
+            label = _label(size, length)
+            markov += [Cell(label, "Markov", seed, config.markov_episodes) for seed in config.markov_seeds]
+            for n_l, n_g, n_m in aml_settings:
+                group = costly if n_l >= 10 else cheap
+                group += [
+                    Cell(label, f"AML n_l={n_l} n_g={n_g} n_m={n_m}", seed, config.aml_episodes) for seed in config.aml_seeds
+                ]
+        anl += [Cell(f"maze{size}", "ANL", seed, steps) for seed in config.anl_seeds]
+    return [("markov", markov), ("aml", cheap), ("anl", anl), ("aml", costly)]
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    budget = parser.add_mutually_exclusive_group()
+    budget.add_argument("--quick", action="store_true", help="7x7 only, two AML settings, 4k ANL steps (a minute)")
+    budget.add_argument("--full", action="store_true", help="1000 episodes per AML setting, 3 seeds, ANL trained 10x longer")
+    parser.add_argument("--methods", nargs="+", default=["Markov", "AML", "ANL"], choices=["Markov", "AML", "ANL"])
+    parser.add_argument("--out", type=Path, default=RAW / TABLE)
+    args = parser.parse_args(argv)
+    config = Config(**QUICK) if args.quick else Config(**FULL) if args.full else Config()
+    # As JSON reads it back (lists, not tuples): a rerun recognises the cells done with this config.
+    record = json.loads(json.dumps(dataclasses.asdict(config)))
+    for kind, group in cells(config, QUICK_AML if args.quick else AML_SETTINGS):
+        chosen = [c for c in group if c.policy.split()[0] in args.methods]
+        if chosen:
+            run_grid(chosen, run_cell, table=TABLE, kind=kind, config=record, out=args.out, workers=1)
+
+
+if __name__ == "__main__":
+    main()
