@@ -23,6 +23,7 @@ from result_tables import README_EXCERPT, write_text
 from result_tables.env_speed import build_env_speed
 from result_tables.gtrxl import build_gtrxl
 from result_tables.gtrxl_sample_efficiency import build_gtrxl_sample_efficiency
+from result_tables.localization import build_localization
 from result_tables.neural_map_doom import build_neural_map_doom
 from result_tables.neural_map_goal_search import build_neural_map_goal_search
 from result_tables.neural_map_speed import build_neural_map_speed
@@ -44,6 +45,7 @@ TABLES: dict[str, Callable[[Path, Path], list[Path]]] = {
     "neural_map_speed": build_neural_map_speed,
     "neural_map_doom": build_neural_map_doom,
     "planning": build_planning,
+    "localization": build_localization,
     "training_profile": build_training_profile,
 }
 
