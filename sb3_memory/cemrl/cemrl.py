@@ -419,7 +419,8 @@ class CEMRL(BaseAlgorithm):
         exploit = np.asarray(observation.get("exploit", np.zeros(features.shape[0])), dtype=bool)
         if features.dim() != 3 or features.shape[1:] != (self.n_explore, self.policy.feature_dim):
             raise ValueError(
-                f"observation['features'] must have shape [B, {self.n_explore}, {self.policy.feature_dim}], got {tuple(features.shape)}"
+                f"observation['features'] must have shape [B, {self.n_explore}, {self.policy.feature_dim}], "
+                f"got {tuple(features.shape)}"
             )
         batch = features.shape[0]
         starts = th.as_tensor(np.ones(batch) if episode_start is None else np.asarray(episode_start), dtype=th.float32)

@@ -12,7 +12,7 @@ from typing import Any, cast
 import torch as th
 
 from sb3_memory.memory.base import State
-from sb3_memory.memory.lstm import LSTMMemory
+from sb3_memory.memory.lstm import LSTMMemory, LSTMState
 
 
 class CentralLSTM(LSTMMemory):
@@ -34,6 +34,13 @@ class CentralLSTM(LSTMMemory):
         self.output_dim = self.n_rollouts * self.slot_dim
         #: size of :meth:`meta_features`.
         self.meta_dim = 2 * hidden_size
+
+    def initial_state(self, batch_size: int, device: th.device | str = "cpu") -> State:
+        """Zeros: ``(h, c)`` of shapes ``[B, L, H]`` (``output_dim`` here counts the ``K`` repeated slots)."""
+        return LSTMState(
+            th.zeros(batch_size, self.num_layers, self.slot_dim, device=device),
+            th.zeros(batch_size, self.num_layers, self.hidden_size, device=device),
+        )
 
     def forward(  # type: ignore[override]
         self, x: th.Tensor, state: State, episode_starts: th.Tensor, *, return_state: bool = True
