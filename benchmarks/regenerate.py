@@ -20,6 +20,7 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 from result_tables import README_EXCERPT, write_text
+from result_tables.cemrl import build_cemrl
 from result_tables.env_speed import build_env_speed
 from result_tables.gtrxl import build_gtrxl
 from result_tables.gtrxl_sample_efficiency import build_gtrxl_sample_efficiency
@@ -45,6 +46,7 @@ TABLES: dict[str, Callable[[Path, Path], list[Path]]] = {
     "neural_map_speed": build_neural_map_speed,
     "neural_map_doom": build_neural_map_doom,
     "planning": build_planning,
+    "cemrl": build_cemrl,
     "localization": build_localization,
     "training_profile": build_training_profile,
 }
