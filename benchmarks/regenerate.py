@@ -31,6 +31,7 @@ from result_tables.neural_map_speed import build_neural_map_speed
 from result_tables.planning import build_planning
 from result_tables.ppo_throughput import build_ppo_throughput
 from result_tables.rl2_metaworld import build_rl2_metaworld
+from result_tables.slam import build_slam
 from result_tables.training_profile import build_training_profile
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -46,6 +47,7 @@ TABLES: dict[str, Callable[[Path, Path], list[Path]]] = {
     "neural_map_speed": build_neural_map_speed,
     "neural_map_doom": build_neural_map_doom,
     "planning": build_planning,
+    "slam": build_slam,
     "cemrl": build_cemrl,
     "localization": build_localization,
     "training_profile": build_training_profile,
