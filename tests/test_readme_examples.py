@@ -14,7 +14,7 @@ import pytest
 import torch as th
 
 README = Path(__file__).resolve().parents[1] / "README.md"
-SECTIONS = ("## Swap your policy", "## Neural Maps", "## Active Neural Localization")
+SECTIONS = ("## Swap your policy", "## Neural Maps", "## Active Neural Localization", "## CEMRL")
 
 
 def section_blocks(heading: str) -> list[str]:
