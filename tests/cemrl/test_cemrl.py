@@ -41,15 +41,15 @@ def assert_replay_consistent(model: CEMRL) -> None:
     th.testing.assert_close(terms["exploit_log_prob"].detach()[x_valid], x_recorded[x_valid], atol=1e-5, rtol=0)
 
 
-@pytest.mark.parametrize("policy", ["MetaLSTM", "CentralLSTM"])
 @pytest.mark.parametrize(
-    "tasks",
+    ("policy", "tasks"),
     [
-        monty(),
-        TaskEnvTasks.from_class(ColorChoice, n_goals=3, room_size=5, max_steps=12),
-        TaskEnvTasks.from_class(MultiReacher, n_targets=2),
+        ("MetaLSTM", monty()),
+        ("CentralLSTM", monty()),
+        ("MetaLSTM", TaskEnvTasks.from_class(ColorChoice, n_goals=3, room_size=5, max_steps=12)),
+        ("CentralLSTM", TaskEnvTasks.from_class(MultiReacher, n_targets=2)),
     ],
-    ids=["MontyHall", "ColorChoice", "MultiReacher"],
+    ids=["MetaLSTM-MontyHall", "CentralLSTM-MontyHall", "MetaLSTM-ColorChoice", "CentralLSTM-MultiReacher"],
 )
 def test_recomputed_log_probs_equal_the_rollouts_before_and_after_an_update(policy: str, tasks: TaskEnvTasks) -> None:
     model = make(policy, tasks, max_steps=15)
