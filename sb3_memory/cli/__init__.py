@@ -9,8 +9,9 @@ and writes a run folder:
 * ``learning_curve.csv`` / ``learning_curve.png`` — episode return and success against env steps;
 * ``config.yml`` — the env, seed and hyperparameters, which ``evaluate`` reads back.
 
-``sb3-memory evaluate RUN/model.zip --test-split``, ``sb3-memory bench --list`` and
-``sb3-memory regenerate`` do the rest; ``sb3-memory COMMAND --help`` shows each one's options.
+``sb3-memory evaluate RUN/model.zip --test-split``, ``sb3-memory bench --list``,
+``sb3-memory regenerate`` and ``sb3-memory planning-data`` (maze datasets of
+:mod:`sb3_memory.planning.data`) do the rest; ``sb3-memory COMMAND --help`` shows each one's options.
 
 This module holds the argument parser and :func:`main`; each command lives in its own module:
 :mod:`~sb3_memory.cli.train` (with :mod:`~sb3_memory.cli.curve`), :mod:`~sb3_memory.cli.evaluate`,
@@ -208,7 +209,21 @@ def build_parser() -> argparse.ArgumentParser:
         "  sb3-memory regenerate --tables env_speed",
     )
     regenerate.set_defaults(handler=cmd_regenerate)
+
+    # No help of its own: --help and every option go to the dataset generator, which owns them.
+    planning_data = commands.add_parser(
+        "planning-data", help="generate a maze planning dataset (.npz) for VIN / GPPN (thesis 3.2)", add_help=False
+    )
+    planning_data.set_defaults(handler=_cmd_planning_data)
     return parser
+
+
+def _cmd_planning_data(args: argparse.Namespace, extra: list[str]) -> int:
+    """``sb3-memory planning-data``: :func:`sb3_memory.planning.data.main` with every option after the command."""
+    from sb3_memory.planning.data import main as planning_data
+
+    planning_data(extra, prog="sb3-memory planning-data")
+    return 0
 
 
 def _add_env_options(parser: argparse.ArgumentParser, default: str = "the hyperparameter file's") -> None:
@@ -295,7 +310,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
-    if extra and args.command not in ("bench", "regenerate"):
+    if extra and args.command not in ("bench", "regenerate", "planning-data"):
         parser.error(f"unrecognized arguments: {' '.join(extra)} (sb3-memory {args.command} --help lists the options)")
     try:
         return int(args.handler(args, extra))
