@@ -210,10 +210,14 @@ def generate_dataset(
     return MazeDataset(size, kernel, generator, seed, splits)
 
 
-def main(argv: Sequence[str] | None = None) -> None:
-    """The command line: generate a dataset, write it, print its sizes and the generation time."""
+def main(argv: Sequence[str] | None = None, prog: str = "python -m sb3_memory.planning.data") -> None:
+    """The command line: generate a dataset, write it, print its sizes and the generation time.
+
+    :param argv: the arguments (default ``sys.argv[1:]``).
+    :param prog: the command's name in its help and errors (``sb3-memory planning-data`` runs this too).
+    """
     parser = argparse.ArgumentParser(
-        prog="python -m sb3_memory.planning.data",
+        prog=prog,
         description="Generate a maze planning dataset (thesis §3.2) as an .npz file; the schema is in this module's docstring.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -228,9 +232,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     args = parser.parse_args(argv)
     start = time.perf_counter()
-    dataset = generate_dataset(
-        args.size, args.kernel, args.train, args.validation, args.test, args.generator, args.seed, not args.no_progress
-    )
+    try:
+        dataset = generate_dataset(
+            args.size, args.kernel, args.train, args.validation, args.test, args.generator, args.seed, not args.no_progress
+        )
+    except ValueError as error:  # split sizes, too many mazes for the size: say what to change, no traceback
+        parser.exit(2, f"{parser.prog}: error: {error}\n")
     generated = time.perf_counter() - start
     dataset.save(args.out)
     sizes = ", ".join(f"{split} {len(mazes)}" for split, mazes in dataset.splits.items())
