@@ -40,6 +40,10 @@ if TYPE_CHECKING:
         NeuralMapPolicy,
     )
     from sb3_memory.ppo import MemoryPPO
+    from sb3_memory.slam.data import TrajectorySet
+    from sb3_memory.slam.deepvo import DeepVO
+    from sb3_memory.slam.graph_optimizer import NeuralGraphOptimizer
+    from sb3_memory.slam.local import LocalPoseEstimator
     from sb3_memory.tasks import HighwayTasks, MetaWorldTasks, SeedTasks, TaskDistribution, TaskEnvTasks
     from sb3_memory.wrappers import MetaEpisode, OdometryNoise
 
@@ -73,6 +77,10 @@ _NAMES_BY_MODULE = {
     "sb3_memory.localization.policy": ("ActiveNeuralLocalizationPolicy",),
     "sb3_memory.planning.data": ("MazeDataset",),
     "sb3_memory.planning.models": ("GPPN", "VIN"),
+    "sb3_memory.slam.data": ("TrajectorySet",),
+    "sb3_memory.slam.deepvo": ("DeepVO",),
+    "sb3_memory.slam.graph_optimizer": ("NeuralGraphOptimizer",),
+    "sb3_memory.slam.local": ("LocalPoseEstimator",),
     "sb3_memory.ppo": ("MemoryPPO",),
     "sb3_memory.tasks": ("HighwayTasks", "MetaWorldTasks", "SeedTasks", "TaskDistribution", "TaskEnvTasks"),
     "sb3_memory.wrappers": ("MetaEpisode", "OdometryNoise"),
@@ -90,12 +98,14 @@ __all__ = [
     "CnnGTrXLPolicy",
     "CnnGruPolicy",
     "CnnLstmPolicy",
+    "DeepVO",
     "EgoNeuralMapMemory",
     "EgoNeuralMapPolicy",
     "GRUMemory",
     "GTrXLMemory",
     "HighwayTasks",
     "LSTMMemory",
+    "LocalPoseEstimator",
     "MazeDataset",
     "Memory",
     "MemoryActorCriticPolicy",
@@ -109,12 +119,14 @@ __all__ = [
     "MultiInputGTrXLPolicy",
     "MultiInputGruPolicy",
     "MultiInputLstmPolicy",
+    "NeuralGraphOptimizer",
     "NeuralMapMemory",
     "NeuralMapPolicy",
     "OdometryNoise",
     "SeedTasks",
     "TaskDistribution",
     "TaskEnvTasks",
+    "TrajectorySet",
     "__version__",
     "envs",
     "evaluate_meta",
