@@ -278,12 +278,6 @@ def build_slam(raw: Path, out: Path) -> list[Path]:
         label = f"T{config['steps']}-{config['fp_steps']}_b{config['global_batches']}"
         lines += [_config_line(config), ""]
         if index == 0:
-            lines += [README_EXCERPT, ""]
-        if by_variant.get("2d"):
-            lines += _table_4_1(label, by_variant["2d"], csv_rows)
-        if by_variant.get("first_person"):
-            lines += _table_4_2(label, by_variant["first_person"], csv_rows)
-        if index == 0:
             _plot_errors(out / f"{TABLE}.png", by_variant, config["halvings"])
             _plot_trajectories(out / f"{TABLE}_trajectories.png", by_variant)
             written += [out / f"{TABLE}.png", out / f"{TABLE}_trajectories.png"]
@@ -293,6 +287,12 @@ def build_slam(raw: Path, out: Path) -> list[Path]:
                 "Trajectories before and after optimisation (Fig. 4.5, 4.11; first seed): "
                 f"![trajectories]({TABLE}_trajectories.png)",
                 "",
+                README_EXCERPT,
+                "",
             ]
+        if by_variant.get("2d"):
+            lines += _table_4_1(label, by_variant["2d"], csv_rows)
+        if by_variant.get("first_person"):
+            lines += _table_4_2(label, by_variant["first_person"], csv_rows)
         lines += _rates([r for group in by_variant.values() for r in group], csv_rows, label)
     return write_table(out, TABLE, lines, CSV_HEADER, csv_rows) + written
