@@ -18,6 +18,7 @@ Run (from the repository root)::
 
     python benchmarks/slam.py            # 3 seeds per variant, T = 512 (2d) / 256 (first person): about an hour
     python benchmarks/slam.py --quick    # tiny: a minute
+    python benchmarks/slam.py --full     # T = 2048 / 1024 (the thesis's ~2000 / ~1000), 2000 batches a stage: days
     python benchmarks/regenerate.py --tables slam
 """
 
@@ -67,6 +68,21 @@ QUICK = {
     "config": dict(steps=64, fp_steps=64, n_test=4, fp_n_test=4, local_batches=2, global_batches=2, deepvo_batches=2),
 }
 DEFAULT: dict[str, Any] = {"seeds": [0, 1, 2], "config": {}}
+#: The thesis's scale where it states one: ~2000 steps (2D) and ~1000 (Doom), ~250 / 125 meta-poses, 39 test
+#: trajectories per split, thousands of updates; days on 2 cores.
+FULL: dict[str, Any] = {
+    "seeds": [0, 1, 2],
+    "config": dict(
+        steps=2048,
+        fp_steps=1024,
+        halvings=3,
+        n_test=64,
+        fp_n_test=39,
+        local_batches=2000,
+        global_batches=2000,
+        deepvo_batches=2000,
+    ),
+}
 
 
 def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
@@ -120,7 +136,9 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="tiny budgets, one seed (a minute)")
+    budget = parser.add_mutually_exclusive_group()
+    budget.add_argument("--quick", action="store_true", help="tiny budgets, one seed (a minute)")
+    budget.add_argument("--full", action="store_true", help="the thesis's sequence lengths and thousands of updates (days)")
     parser.add_argument("--seeds", type=int, nargs="+", default=None, help="seeds (default 0 1 2)")
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
     for name in ("steps", "fp_steps", "n_test", "fp_n_test", "local_batches", "global_batches", "deepvo_batches", "data_workers"):
@@ -128,7 +146,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--work", type=Path, default=WORK, help="checkpoint folder of the cells in flight (resume from it)")
     parser.add_argument("--out", type=Path, default=RAW / TABLE)
     args = parser.parse_args(argv)
-    chosen = QUICK if args.quick else DEFAULT
+    chosen = QUICK if args.quick else FULL if args.full else DEFAULT
     changes = {**chosen["config"], **{k: v for k, v in vars(args).items() if k in Config.__annotations__ and v is not None}}
     config = dataclasses.asdict(Config(**changes))
     config["iterations"] = list(config["iterations"])

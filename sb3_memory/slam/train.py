@@ -111,8 +111,8 @@ class TrainConfig:
             raise ValueError(f"every Attend-Opt iteration count must be >= 1, got {self.iterations}")
 
 
-#: Options a resumed run may change.
-_FREE_ON_RESUME = ("workers", "checkpoint_every", "device", "deepvo", "deepvo_batches")
+#: Options a resumed run may change (more batches extend a stage: it continues where it stopped).
+_FREE_ON_RESUME = ("workers", "checkpoint_every", "device", "deepvo", "local_batches", "global_batches", "deepvo_batches")
 
 
 def _device(name: str) -> torch.device:
@@ -181,9 +181,9 @@ class Run:
         batches: int,
         batch_size: int,
         stream: int,
-        step: Callable[[dict, torch.optim.Optimizer], float],
+        step: Callable[[dict, torch.optim.Optimizer, int], float],
     ) -> None:
-        """Train ``model`` on ``batches`` streamed batches; ``step(batch, optimizer) -> loss`` takes the update(s)."""
+        """Train ``model`` on ``batches`` streamed batches; ``step(batch, optimizer, index) -> loss`` takes the update(s)."""
         config, path = self.config, self.out / f"{name}.pt"
         optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=config.lr)
         state = {"step": 0, "losses": [], "seconds": 0.0}
@@ -204,7 +204,7 @@ class Run:
         with TrajectoryStream(self.spec(batch_size, stream), start=state["step"], workers=config.workers) as data:
             for batch in data:
                 started = time.perf_counter()
-                loss = step(batch, optimizer)
+                loss = step(batch, optimizer, state["step"])
                 state["step"] += 1
                 state["losses"].append(float(loss))
                 state["seconds"] += time.perf_counter() - started
@@ -233,13 +233,14 @@ class Run:
 
     def train_local(self) -> LocalPoseEstimator:
         config, local = self.config, self.local
-        generator = torch.Generator().manual_seed(config.seed)
 
-        def step(batch: dict, optimizer: torch.optim.Optimizer) -> float:
+        def step(batch: dict, optimizer: torch.optim.Optimizer, index: int) -> float:
             observations, actions, poses = _tensors(batch, self.device)
             target = global_to_relative(poses)[:, 1:].flatten(0, 1)
             previous, current = observations[:, :-1].flatten(0, 1), observations[:, 1:].flatten(0, 1)
             taken = actions[:, 1:].flatten(0, 1)
+            # The shuffle depends on the batch's index only, so a resumed stage shuffles as an unstopped one.
+            generator = torch.Generator().manual_seed(config.seed * 1_000_003 + index)
             chunks = torch.randperm(len(target), generator=generator).split(config.local_minibatch)
 
             def minibatch(chunk: torch.Tensor) -> float:
@@ -273,7 +274,7 @@ class Run:
             }
         ).to(self.device)
 
-        def step(batch: dict, optimizer: torch.optim.Optimizer) -> float:
+        def step(batch: dict, optimizer: torch.optim.Optimizer, index: int) -> float:
             observations, actions, poses = _tensors(batch, self.device)
             with torch.no_grad():
                 relative, features = self.local.trajectory(observations, actions)
@@ -299,7 +300,7 @@ class Run:
         torch.manual_seed(config.seed * 100 + 99)
         model = DeepVO(self.world.observation_shape, use_actions=config.use_actions).to(self.device)
 
-        def step(batch: dict, optimizer: torch.optim.Optimizer) -> float:
+        def step(batch: dict, optimizer: torch.optim.Optimizer, index: int) -> float:
             observations, actions, poses = _tensors(batch, self.device)
             target = global_to_relative(poses)
 
