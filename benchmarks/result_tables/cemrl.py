@@ -182,9 +182,10 @@ def _verdicts(means: dict[str, tuple[tuple[float, float, float], list[float]]]) 
         )
     if cemrl is not None and erl2 is not None:
         above = cemrl[0][0] > erl2[0][0] and cemrl[0][1] > erl2[0][2]
+        verdict = ("met" if above else "NOT MET") if min(len(cemrl[1]), len(erl2[1])) >= 3 else "not judged: fewer than 3 seeds"
         lines.append(
             f"- Target: CEMRL above ERL² with separated 95% intervals: {cemrl[0][0]:.1f} [{cemrl[0][1]:.1f}, {cemrl[0][2]:.1f}] "
-            f"vs {erl2[0][0]:.1f} [{erl2[0][1]:.1f}, {erl2[0][2]:.1f}], **{'met' if above else 'NOT MET'}**."
+            f"vs {erl2[0][0]:.1f} [{erl2[0][1]:.1f}, {erl2[0][2]:.1f}], **{verdict}**."
         )
     if rl2 is not None:
         collapsed = rl2[0][0] < 5
