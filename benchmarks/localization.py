@@ -11,7 +11,8 @@ action choice differs, so the times per 1000 episodes compare the methods on one
   thesis's sweep (n_l in {1, 5, 10}, n_g in {1, n_l}, n_m in {5, 10}; its n_l = 15 enumerates
   3^15 = 14M sequences per plan, out of reach here). A setting is first run on ``probe`` episodes;
   one whose time per 1000 episodes would exceed ``aml_cap_seconds`` is recorded as over the cap and
-  stops there. The table builder picks AML (fast) and AML (slow) from these runs by runtime, as the
+  stops there, and a costlier setting (n_g = 1 instead of n_l, n_m = 10 instead of 5) is then not
+  run in that column. The table builder picks AML (fast) and AML (slow) from these runs by runtime, as the
   thesis does (see ``result_tables/localization.py``);
 * ``ANL``: the Active Neural Localizer (:class:`~sb3_memory.localization.policy.ActiveNeuralLocalizationPolicy`)
   trained by MemoryPPO on the training mazes of one size at the short episode length, with the
@@ -60,23 +61,24 @@ class Config:
     sizes: tuple[int, ...] = (7, 15, 21)
     n_envs: int = 50  # episodes in lock-step when scoring
     markov_episodes: int = 1000
-    markov_seeds: tuple[int, ...] = (0, 1, 2)
+    markov_seeds: tuple[int, ...] = (0, 1)
     aml_episodes: int = 100
     aml_seeds: tuple[int, ...] = (0, 1)
     aml_probe: int = 8
     aml_cap_seconds: float = 1200.0  # per 1000 episodes
     anl_seeds: tuple[int, ...] = (0, 1)
-    anl_steps: tuple[int, ...] = (300_000, 150_000, 100_000)  # per size, in the order of ``sizes``
-    anl_episodes: int = 1000
+    anl_steps: tuple[int, ...] = (80_000, 40_000, 25_000)  # per size, in the order of ``sizes``
+    anl_episodes: int = 500
     n_train_envs: int = 16
     n_steps: int = 60
     batch_size: int = 480
     n_epochs: int = 4
-    learning_rate: float = 3e-4
+    learning_rate: float = 1e-3
     ent_coef: float = 0.01
     gamma: float = 0.99
     conv_channels: int = 16
     hidden_size: int = 256
+    normalize_belief: bool = True
     device: str = "cpu"
 
 
@@ -98,6 +100,8 @@ FULL = dict(
     aml_episodes=1000,
     aml_seeds=(0, 1, 2),
     anl_seeds=(0, 1, 2),
+    markov_seeds=(0, 1, 2),
+    anl_episodes=1000,
     anl_steps=(3_000_000, 1_500_000, 1_000_000),
     aml_cap_seconds=20_000.0,
 )
@@ -193,7 +197,9 @@ def run_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
         gamma=settings.gamma,
         seed=cell.seed,
         device=settings.device,
-        policy_kwargs=dict(conv_channels=settings.conv_channels, hidden_size=settings.hidden_size),
+        policy_kwargs=dict(
+            conv_channels=settings.conv_channels, hidden_size=settings.hidden_size, normalize_belief=settings.normalize_belief
+        ),
     )
     start = time.perf_counter()
     model.learn(cell.budget)
@@ -244,8 +250,36 @@ def main(argv: Sequence[str] | None = None) -> None:
     record = json.loads(json.dumps(dataclasses.asdict(config)))
     for kind, group in cells(config, QUICK_AML if args.quick else AML_SETTINGS):
         chosen = [c for c in group if c.policy.split()[0] in args.methods]
-        if chosen:
+        if kind == "aml" and chosen and "n_l=10" in chosen[0].policy:
+            _run_costly(chosen, record, args.out)
+        elif chosen:
             run_grid(chosen, run_cell, table=TABLE, kind=kind, config=record, out=args.out, workers=1)
+
+
+def _over_cap(out: Path, config: dict[str, Any]) -> set[tuple[str, str]]:
+    """``(column, setting)`` pairs with a recorded run over the runtime cap."""
+    found = set()
+    for path in out.glob("*.jsonl") if out.exists() else []:
+        for line in path.read_text(encoding="utf-8").splitlines():
+            try:
+                entry = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if entry.get("kind") == "aml" and entry.get("config") == config and entry["metrics"].get("over_cap"):
+                found.add((entry["cell"]["env_id"], entry["cell"]["policy"]))
+    return found
+
+
+def _run_costly(chosen: list[Cell], config: dict[str, Any], out: Path) -> None:
+    """The look-ahead-10 settings, cheapest first (n_g = n_l before n_g = 1, n_m = 5 before 10): a setting is
+    not run in a column where a cheaper one was over the cap (it costs at least as much)."""
+    rank = {policy: index for index, policy in enumerate(f"AML n_l=10 n_g={g} n_m={m}" for g in (10, 1) for m in (5, 10))}
+    for policy in sorted({c.policy for c in chosen}, key=lambda p: rank.get(p, len(rank))):
+        over = _over_cap(out, config)
+        cheaper = [p for p, index in rank.items() if index < rank.get(policy, len(rank))]
+        todo = [c for c in chosen if c.policy == policy and not any((c.env_id, p) in over for p in cheaper)]
+        if todo:
+            run_grid(todo, run_cell, table=TABLE, kind="aml", config=config, out=out, workers=1)
 
 
 if __name__ == "__main__":
