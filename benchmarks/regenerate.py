@@ -29,6 +29,7 @@ from result_tables.neural_map_doom import build_neural_map_doom
 from result_tables.neural_map_goal_search import build_neural_map_goal_search
 from result_tables.neural_map_speed import build_neural_map_speed
 from result_tables.planning import build_planning
+from result_tables.planning_sweep import build_planning_sweep
 from result_tables.ppo_throughput import build_ppo_throughput
 from result_tables.rl2_metaworld import build_rl2_metaworld
 from result_tables.slam import build_slam
@@ -47,6 +48,7 @@ TABLES: dict[str, Callable[[Path, Path], list[Path]]] = {
     "neural_map_speed": build_neural_map_speed,
     "neural_map_doom": build_neural_map_doom,
     "planning": build_planning,
+    "planning_sweep": build_planning_sweep,
     "slam": build_slam,
     "cemrl": build_cemrl,
     "localization": build_localization,
