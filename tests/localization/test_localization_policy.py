@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 
@@ -33,4 +34,28 @@ def test_memory_ppo_trains_the_localizer_with_exact_replay() -> None:
     model.learn(200)
     assert any(not th.equal(a, b) for a, b in zip(before, policy.mlp_extractor.parameters(), strict=True))
     assert max(replay_errors(model)) < 1e-5
+    env.close()
+
+
+def test_policy_actions_on_the_filter_belief_are_the_policy_predict_actions() -> None:
+    # The benchmark scores a trained localizer through PolicyActions on its own loop's belief; the
+    # actions must be those model.predict takes from the observations (its memory is the same filter).
+    from sb3_memory.localization.baselines import PolicyActions, localize
+
+    env = make_vec_env("sb3_memory/LocalizationMaze-v0", n_envs=4, seed=0, env_kwargs=dict(split="test", episode_length=8))
+    model = MemoryPPO(ActiveNeuralLocalizationPolicy, env, n_steps=8, seed=0, device="cpu", policy_kwargs=dict(hidden_size=32))
+    chooser = PolicyActions(model.policy, deterministic=True)
+    taken: list[np.ndarray] = []
+    recording = lambda *args: taken.append(chooser(*args)) or taken[-1]  # noqa: E731
+    recording.reset = chooser.reset  # type: ignore[attr-defined]
+    localize(7, recording, episode_length=8, n_episodes=4, n_envs=4, seed=0)  # type: ignore[arg-type]
+    first = [inner.reset(seed=i)[0] for i, inner in enumerate(env.envs)]  # localize's env seeds: seed + i
+    obs = {key: np.stack([o[key] for o in first]) for key in first[0]}
+    state, starts = None, np.ones(4, dtype=bool)
+    for step in range(8):
+        actions, state = model.predict(obs, state, starts, deterministic=True)
+        np.testing.assert_array_equal(actions, taken[step])
+        results = [e.step(int(a)) for e, a in zip(env.envs, actions, strict=True)]
+        obs = {key: np.stack([r[0][key] for r in results]) for key in obs}
+        starts = np.zeros(4, dtype=bool)
     env.close()
