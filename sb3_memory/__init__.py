@@ -18,8 +18,10 @@ if TYPE_CHECKING:
     from sb3_memory.cemrl import CEMRL
     from sb3_memory.distill import ActorLearnerDistillation
     from sb3_memory.evaluation import evaluate_meta
-    from sb3_memory.localization.baselines import markov_localization
+    from sb3_memory.localization.active_markov import ActiveMarkovSettings
+    from sb3_memory.localization.baselines import active_markov_localization, markov_localization
     from sb3_memory.localization.belief import BeliefFilterMemory
+    from sb3_memory.localization.perception import CosineLikelihood
     from sb3_memory.localization.policy import ActiveNeuralLocalizationPolicy
     from sb3_memory.memory import EgoNeuralMapMemory, GRUMemory, GTrXLMemory, LSTMMemory, Memory, NeuralMapMemory
     from sb3_memory.planning.data import MazeDataset
@@ -72,8 +74,10 @@ _NAMES_BY_MODULE = {
         "MultiInputLstmPolicy",
         "NeuralMapPolicy",
     ),
-    "sb3_memory.localization.baselines": ("markov_localization",),
+    "sb3_memory.localization.active_markov": ("ActiveMarkovSettings",),
+    "sb3_memory.localization.baselines": ("active_markov_localization", "markov_localization"),
     "sb3_memory.localization.belief": ("BeliefFilterMemory",),
+    "sb3_memory.localization.perception": ("CosineLikelihood",),
     "sb3_memory.localization.policy": ("ActiveNeuralLocalizationPolicy",),
     "sb3_memory.planning.data": ("MazeDataset",),
     "sb3_memory.planning.models": ("GPPN", "VIN"),
@@ -92,12 +96,14 @@ __all__ = [
     "CEMRL",
     "GPPN",
     "VIN",
+    "ActiveMarkovSettings",
     "ActiveNeuralLocalizationPolicy",
     "ActorLearnerDistillation",
     "BeliefFilterMemory",
     "CnnGTrXLPolicy",
     "CnnGruPolicy",
     "CnnLstmPolicy",
+    "CosineLikelihood",
     "DeepVO",
     "EgoNeuralMapMemory",
     "EgoNeuralMapPolicy",
@@ -128,6 +134,7 @@ __all__ = [
     "TaskEnvTasks",
     "TrajectorySet",
     "__version__",
+    "active_markov_localization",
     "envs",
     "evaluate_meta",
     "markov_localization",
