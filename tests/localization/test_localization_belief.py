@@ -70,3 +70,26 @@ def test_bad_spaces_and_missing_side_inputs_say_what_to_change() -> None:
     memory = make_filter()
     with pytest.raises(ValueError, match="missing \\['depth', 'last_action'\\]"):
         memory(th.zeros(1, 1, 1), memory.initial_state(1), th.ones(1, 1), map=th.zeros(1, 1, 7, 7))
+
+
+def test_a_rotation_symmetric_maze_keeps_the_belief_symmetric() -> None:
+    # A maze equal to itself turned by 180 degrees: the pose (o, r, c) and its turned twin
+    # (o + 2, M - 1 - r, N - 1 - c) see the same depths after any actions, so no filter tells them apart.
+    layout = np.zeros((7, 7), dtype=np.uint8)
+    layout[1, 1:6] = layout[5, 1:6] = layout[1:6, 3] = 1
+    assert (np.rot90(layout, 2) == layout).all()
+    env = LocalizationMaze(7, episode_length=30)
+    obs, _ = env.reset(seed=0, options={"task": layout})
+    rng = np.random.default_rng(0)
+    steps = [obs]
+    for _ in range(12):
+        steps.append(env.step(int(rng.integers(3)))[0])
+    side = {key: th.as_tensor(np.stack([o[key] for o in steps]))[:, None] for key in steps[0]}
+    starts = th.zeros(len(steps), 1)
+    starts[0] = 1
+    memory = make_filter()
+    beliefs, _ = memory(th.zeros(len(steps), 1, 1), memory.initial_state(1), starts, **side)
+    beliefs = beliefs.reshape(len(steps), 4, 7, 7)
+    twin = th.roll(beliefs, 2, dims=1).flip(2, 3)
+    th.testing.assert_close(beliefs, twin)
+    assert 0.1 < float(beliefs[-1].max()) <= 0.5 + 1e-6  # localized to the pair: never more than half each
