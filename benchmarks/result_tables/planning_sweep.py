@@ -278,8 +278,8 @@ class Section:
                         continue
                     mean = _mean(runs)
                     row.append(f"{mean:.1f}" + (" *" if len(runs) < n_seeds else ""))
-                    thesis = THESIS_TABLE_3_2[model].get(k, {})
-                    value = thesis[THESIS_F.index(f)] if thesis and f in THESIS_F else None  # type: ignore[index]
+                    thesis = THESIS_TABLE_3_2[model].get(k)
+                    value = thesis[THESIS_F.index(f)] if thesis is not None and f in THESIS_F else None
                     self.csv_row("3.2", model, (15, k, f), len(runs), "test_percent_optimal", [number(mean), "", ""], value)
                 for f in thesis_fs:
                     thesis = THESIS_TABLE_3_2[model].get(k)
@@ -356,7 +356,7 @@ class Section:
                     ]
                 )
                 for metric, values in (("final_validation_percent_optimal", final), ("test_percent_optimal", test)):
-                    for statistic, value in (("mean", np.mean(values)), ("std", np.std(values))):
+                    for statistic, value in (("mean", float(np.mean(values))), ("std", float(np.std(values)))):
                         self.csv_row("3.5", model, best, len(runs), f"{metric}_{statistic}", [number(value), "", ""], None)
         header = [
             "model",
@@ -382,28 +382,24 @@ class Section:
         ]
 
     # Table 3.6 -------------------------------------------------------------------------------------
-    def table_3_6(self) -> tuple[list[str], dict[str, list[float]]]:
-        """Epochs to each validation %Opt level at each model's best setting; also the means the verdict reads."""
-        rows, means = [], {}
+    def table_3_6(self) -> list[str]:
+        """Epochs to each validation %Opt level at each model's best setting."""
+        rows = []
         limit = self.config["epochs"] + 1
         for model in self.models:
             best = _best(self.cells, model, self.settings_planned())
             if best is None:
                 continue
             runs = self.cells[(model, best)]
-            per_seed = [first_epochs(_validation_curve(r)) for r in runs]
-            cells, model_means = [], []
-            for index in range(len(THRESHOLDS)):
-                values = [epochs[index] for epochs in per_seed]
-                cells.append(" / ".join(NEVER if value is None else str(value) for value in values))
-                mean = float(np.mean([limit if value is None else value for value in values]))
-                model_means.append(mean)
+            per_seed, means = self._first_epochs(runs)
+            cells = []
+            for index, mean in enumerate(means):
+                cells.append(" / ".join(NEVER if epochs[index] is None else str(epochs[index]) for epochs in per_seed))
                 self.csv_row("3.6", model, best, len(runs), f"epochs_to_{THRESHOLDS[index]}", [number(mean), "", ""], None)
-            means[model] = model_means
             thesis = " / ".join(NEVER if value is None else str(value) for value in THESIS_TABLE_3_6[model])
             rows.append([model, f"K = {best[1]}, F = {best[2]}", str(len(runs)), *cells, thesis])
         header = ["model", "best setting", "seeds", *[f"{level}%" for level in THRESHOLDS], "thesis 50 / 75 / 90 / 95"]
-        lines = [
+        return [
             f"### Table 3.6: epochs to reach 50 / 75 / 90 / 95% validation %Opt (within {limit - 1} epochs)",
             "",
             "One number per seed (`never`: not reached), at each model's best setting of the sweep. Thesis: NEWS, best (K, F).",
@@ -411,7 +407,6 @@ class Section:
             *markdown_table(header, rows, "llrrrrrr"),
             "",
         ]
-        return lines, means
 
     # Fig. 3.2 --------------------------------------------------------------------------------------
     def figure_3_2(self) -> tuple[list[str], dict[str, list[float]], dict[str, list[float]]]:
@@ -448,18 +443,20 @@ class Section:
         ]
         return lines, ours, thesis
 
-    def sweep_verdicts(self, speed: dict[str, list[float]], ours: dict[str, list[float]]) -> list[str]:
-        if len(self.models) < 2:
-            return ["Not judged yet: the sweep has runs of one model only."]
-        lines = []
-        bests = {m: _best(self.cells, m, self.settings_planned()) for m in MODELS}
+    def sweep_verdicts(self, ours: dict[str, list[float]]) -> list[str]:
+        """The verdicts, each over the settings both models have run (a fair comparison while the grid fills)."""
+        shared = [s for s in self.settings_planned() if all((m, s) in self.cells for m in MODELS)]
+        if not shared:
+            return ["Not judged yet: no setting has runs of both models."]
+        lines = [f"Over the {len(shared)} settings (K, F) that both models have run:"]
+        bests = {m: _best(self.cells, m, shared) for m in MODELS}
         vin_best, gppn_best = (self.cells[(m, bests[m])] for m in ("VIN", "GPPN"))  # type: ignore[index]
         lines.append(better_verdict("GPPN >= VIN test %Opt, each at its best (K, F)", _mean(gppn_best), _mean(vin_best)))
         grid = self.config["grid"]
         for name, values, pick in (("F", grid["kernel_sizes"], 2), ("K", grid["iterations"], 1)):
             wins, total = 0, 0
             for value in values:
-                subset = [s for s in self.settings_planned() if s[pick] == value]
+                subset = [s for s in shared if s[pick] == value]
                 best = {m: _best(self.cells, m, subset) for m in MODELS}
                 if None in best.values():
                     continue
@@ -479,9 +476,18 @@ class Section:
             lines.append(variance_verdict(stds))
         else:
             lines.append("GPPN lower seed variance: not judged yet (no setting has two seeds of both models).")
-        if len(speed) == 2:
-            lines.append(speed_verdict(speed, self.config["epochs"] + 1))
+        limit = self.config["epochs"] + 1
+        speed = {m: self._first_epochs(self.cells[(m, bests[m])])[1] for m in MODELS}  # type: ignore[index]
+        lines.append(speed_verdict(speed, limit))
         return lines
+
+    def _first_epochs(self, runs: Runs) -> tuple[list[list[int | None]], list[float]]:
+        """Per seed, the first epoch at each of :data:`THRESHOLDS`; and their means, a level never reached counting epochs + 1."""
+        limit = int(self.config["epochs"]) + 1
+        per_seed = [first_epochs(_validation_curve(r)) for r in runs]
+        counted = [[limit if epoch is None else epoch for epoch in epochs] for epochs in per_seed]
+        means = [float(np.mean(column)) for column in zip(*counted, strict=True)]
+        return per_seed, means
 
     # Table 3.7 -------------------------------------------------------------------------------------
     def table_3_7(self) -> list[str]:
@@ -528,10 +534,9 @@ class Section:
         if self.kind == "size":
             return [*lines, *self.table_3_7()], self.verdicts, {}, {}
         lines += self.table_3_2() + self.best_table("3.1") + self.best_table("3.3") + self.table_3_5()
-        speed_lines, speed = self.table_3_6()
         figure_lines, ours, thesis = self.figure_3_2()
-        lines += speed_lines + figure_lines
-        return lines, self.sweep_verdicts(speed, ours), ours, thesis
+        lines += self.table_3_6() + figure_lines
+        return lines, self.sweep_verdicts(ours), ours, thesis
 
 
 def _plot(path: Path, ours: dict[str, list[float]], thesis: dict[str, list[float]], title: str) -> None:
