@@ -532,7 +532,8 @@ class Section:
         """The section's markdown, its verdict lines, and the Fig. 3.2 curves (ours, the thesis's) for the plot."""
         lines = [self.config_line(), "", self.done_line(), ""]
         if self.kind == "size":
-            return [*lines, *self.table_3_7()], self.verdicts, {}, {}
+            lines += self.table_3_7()
+            return lines, self.verdicts or ["Not judged yet: no maze size has runs of both models."], {}, {}
         lines += self.table_3_2() + self.best_table("3.1") + self.best_table("3.3") + self.table_3_5()
         figure_lines, ours, thesis = self.figure_3_2()
         lines += self.table_3_6() + figure_lines
