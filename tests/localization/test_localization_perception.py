@@ -62,7 +62,7 @@ def test_a_cnn_trained_through_the_filter_puts_the_likelihood_on_the_true_pose()
         likelihood = model(observed, pose_features.expand(len(poses), -1, -1, -1, -1), mask.expand(len(poses), -1, -1))
         at_pose = likelihood[th.arange(len(poses)), poses[:, 0], poses[:, 1], poses[:, 2]]
         belief = at_pose / likelihood.reshape(len(poses), -1).sum(1)  # after one observation from a uniform prior
-        return pose_nll(likelihood, poses), float(belief.mean())
+        return pose_nll(likelihood, poses), belief.mean().item()
 
     before, belief_before = nll_and_belief()
     for _ in range(30):
