@@ -63,7 +63,7 @@ class Config:
     data_seed: int = 0
 
 
-QUICK = {
+QUICK: dict[str, Any] = {
     "seeds": [0],
     "config": dict(steps=64, fp_steps=64, n_test=4, fp_n_test=4, local_batches=2, global_batches=2, deepvo_batches=2),
 }

@@ -122,10 +122,10 @@ def _table_4_1(label: str, runs: Runs, csv_rows: list[list[Any]]) -> list[str]:
     header = ["model", "seeds", "test RMSE (blocks)", "% below local-only", "thesis RMSE", "thesis %"]
     lines = ["#### Table 4.1: 2D, test-set global RMSE", "", *markdown_table(header, rows, "lrrrrr"), ""]
     five, one = means["global_M5"], means["global_M1"]
-    reduction = means["global_M5_reduction"][0]
-    verdict = "met" if reduction >= TARGET_REDUCTION else "NOT MET"
+    five_reduction = means["global_M5_reduction"][0]
+    verdict = "met" if five_reduction >= TARGET_REDUCTION else "NOT MET"
     lines.append(
-        f"Target: 5 iterations reduce the RMSE by >= {TARGET_REDUCTION:g}% over local-only: {reduction:.1f}%, **{verdict}**."
+        f"Target: 5 iterations reduce the RMSE by >= {TARGET_REDUCTION:g}% over local-only: {five_reduction:.1f}%, **{verdict}**."
     )
     verdict = "met" if five[0] < one[0] else "NOT MET"
     if five[0] < one[0] and five[2] >= one[1]:
@@ -271,7 +271,8 @@ def build_slam(raw: Path, out: Path) -> list[Path]:
     by_config: dict[str, dict[str, Runs]] = defaultdict(lambda: defaultdict(list))
     for record in runs:
         by_config[json.dumps(record["config"], sort_keys=True)][record["cell"]["env_id"]].append(record)
-    lines, csv_rows, written = _header(runs), [], []
+    lines, written = _header(runs), []
+    csv_rows: list[list[Any]] = []
     configs = sorted(by_config.items(), key=lambda item: (-json.loads(item[0])["global_batches"], -json.loads(item[0])["steps"]))
     for index, (key, by_variant) in enumerate(configs):
         config = json.loads(key)

@@ -109,7 +109,9 @@ class TrajectorySet:
 def seen_pool(world: WorldConfig, count: int, data_seed: int) -> tuple[np.ndarray, np.ndarray]:
     """The first-person variant's seen mazes: ``count`` distinct layouts and their colours from ``data_seed``."""
     rng = np.random.default_rng([data_seed, _POOL])
-    walls, colours, keys = [], [], set()
+    walls: list[np.ndarray] = []
+    colours: list[np.ndarray] = []
+    keys: set[bytes] = set()
     while len(walls) < count:
         maze = prim_maze(world.cells, rng)
         if layout_key(maze) in keys:

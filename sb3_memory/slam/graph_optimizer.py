@@ -86,7 +86,7 @@ class AttendOpt(nn.Module):
         layers.append(nn.Conv1d(channels, hidden + 3 + 3, 3, padding=1))
         self.optimise = nn.Sequential(*layers)
         last = layers[-1]
-        assert isinstance(last, nn.Conv1d)
+        assert isinstance(last, nn.Conv1d) and last.bias is not None
         nn.init.zeros_(last.weight)  # the first iterations start as the identity: the local estimate
         nn.init.zeros_(last.bias)
         self.hidden = hidden

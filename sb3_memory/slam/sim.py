@@ -212,7 +212,8 @@ class _Agent:
     def __init__(self, config: WorldConfig, walls: np.ndarray, rng: np.random.Generator) -> None:
         self.config, self.walls, self.rng = config, walls, rng
         free = np.argwhere(~walls[1::2, 1::2]) * 2 + 1  # cell blocks
-        start = tuple(int(v) for v in free[rng.integers(len(free))])
+        row, col = free[rng.integers(len(free))]
+        start = (int(row), int(col))
         self.block = start
         self.x, self.y = start[1] + 0.5, start[0] + 0.5
         self.theta = float(rng.uniform(-math.pi, math.pi))
@@ -225,7 +226,8 @@ class _Agent:
             goals = [corner_cells(self.walls)[i] for i in self.rng.permutation(4)]
         else:
             free = np.argwhere(~self.walls[1::2, 1::2]) * 2 + 1
-            goals = [tuple(int(v) for v in free[self.rng.integers(len(free))])]
+            row, col = free[self.rng.integers(len(free))]
+            goals = [(int(row), int(col))]
         here = self.block
         for goal in goals:
             path = shortest_path(self.walls, here, goal)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import os
 import time
@@ -186,7 +187,7 @@ class Run:
         """Train ``model`` on ``batches`` streamed batches; ``step(batch, optimizer, index) -> loss`` takes the update(s)."""
         config, path = self.config, self.out / f"{name}.pt"
         optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=config.lr)
-        state = {"step": 0, "losses": [], "seconds": 0.0}
+        state: dict[str, Any] = {"step": 0, "losses": [], "seconds": 0.0}
         if path.exists():
             saved = torch.load(path, map_location=self.device, weights_only=False)
             model.load_state_dict(saved["model"])
@@ -250,7 +251,7 @@ class Run:
                 return loss.item()
 
             # Every pair of the batch once, one optimizer step per minibatch.
-            return float(np.mean([self._update([local], optimizer, lambda c=chunk: minibatch(c)) for chunk in chunks]))
+            return float(np.mean([self._update([local], optimizer, functools.partial(minibatch, chunk)) for chunk in chunks]))
 
         self._stage("local", local, config.local_batches, config.local_trajectories, 0, step)
         local.eval()

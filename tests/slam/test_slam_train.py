@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -12,7 +13,9 @@ import torch
 from sb3_memory.slam.data import StreamSpec, TrajectorySet, TrajectoryStream, make_batch, make_test_sets, world_config
 from sb3_memory.slam.train import Run, TrainConfig, train
 
-TINY = dict(steps=32, cells=3, n_test=2, local_batches=2, local_trajectories=2, local_minibatch=32, global_batches=2)
+TINY: dict[str, Any] = dict(
+    steps=32, cells=3, n_test=2, local_batches=2, local_trajectories=2, local_minibatch=32, global_batches=2
+)
 TINY |= dict(global_trajectories=2, hidden=16, feature_dim=16, conv_layers=2, deepvo_batches=1, deepvo_chunk=16, workers=0)
 
 
