@@ -19,7 +19,7 @@ import argparse
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
-from result_tables import README_EXCERPT, write_text
+from result_tables import README_EXCERPT, README_EXCERPT_END, write_text
 from result_tables.cemrl import build_cemrl
 from result_tables.env_speed import build_env_speed
 from result_tables.gtrxl import build_gtrxl
@@ -82,7 +82,8 @@ def update_readme(readme: Path, out: Path) -> bool:
 
     The README marks the place of a table with ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->``;
     what stands between them is replaced by the part of ``<out>/NAME.md`` after its
-    :data:`README_EXCERPT` line, and a link to the whole table.
+    :data:`README_EXCERPT` line (up to a :data:`README_EXCERPT_END` line, if there is one), and a
+    link to the whole table.
 
     :return: whether the README changed.
     """
@@ -95,7 +96,7 @@ def update_readme(readme: Path, out: Path) -> bool:
         body = table.read_text(encoding="utf-8")
         if README_EXCERPT not in body:
             continue
-        section = body.split(README_EXCERPT, 1)[1].strip()
+        section = body.split(README_EXCERPT, 1)[1].split(README_EXCERPT_END, 1)[0].strip()
         relative = table.resolve().relative_to(readme.resolve().parent)
         # A table's plot is linked next to the table; from the README it lies in the table's folder.
         section = section.replace(f"]({name}.png)", f"]({relative.parent / (name + '.png')})")

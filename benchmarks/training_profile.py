@@ -1,8 +1,8 @@
 """Where MemoryPPO's training time goes: the phases of ``learn`` timed, per memory, at the speed tables' settings.
 
 The speed tables (``ppo_throughput.py``, ``gtrxl_training.py``) say how fast MemoryPPO trains; this
-script says why. It runs ``model.learn`` with timers around each phase (CPU work is synchronous, so a
-wall-clock timer around a call is that call's cost):
+script says why. It runs ``model.learn`` with timers around each phase; the timers read the thread's
+CPU time (:data:`_clock`), so a profile taken while other processes share the cores stays whole:
 
 - ``rollout``: ``collect_rollouts``, of which ``rollout_policy`` (the policy's forward per step,
   actor and critic) and ``env_step`` (``VecEnv.step``);
@@ -40,6 +40,10 @@ import torch as th
 from common import run_alternating, timing_budget, timing_parser
 
 TABLE = "training_profile"
+#: CPU seconds of the calling thread: torch runs on this one thread (``torch.set_num_threads(1)``)
+#: and so do the envs of a ``DummyVecEnv``, so this clock counts the work of a phase and not the
+#: time other processes held the core, which wall-clock time on a shared machine would add.
+_clock = time.thread_time
 DEFAULT_ENVS = ("CartPole-v1", "sb3_memory/CueRecall-v0")
 ALGOS = ("MemoryPPO-LSTM", "MemoryPPO-GRU", "MemoryPPO-LSTM-128", "MemoryPPO-GTrXL")
 #: Phases of ``learn`` the table reports, in order; ``learn`` is the whole.
@@ -83,11 +87,11 @@ class _PhaseTimer:
         def timed(*args: Any, **kwargs: Any) -> Any:
             if not (self.active and when()):
                 return function(*args, **kwargs)
-            start = time.perf_counter()
+            start = _clock()
             try:
                 return function(*args, **kwargs)
             finally:
-                self.seconds[phase] += time.perf_counter() - start
+                self.seconds[phase] += _clock() - start
 
         return timed
 
@@ -113,7 +117,7 @@ def _memories_alone_ms(model: Any, zero_starts: bool) -> float:
     seq_len = model.seq_len
     best = float("inf")
     for _ in range(3):
-        start = time.perf_counter()
+        start = _clock()
         for samples in batches:
             features = policy.extract_features(samples.observations, policy.features_extractor).detach()
             x = features.reshape(seq_len, -1, features.shape[-1])  # samples are time-major: [T * B]
@@ -125,7 +129,7 @@ def _memories_alone_ms(model: Any, zero_starts: bool) -> float:
             pairs = [(policy.memory_actor, samples.memory_states.pi), (policy.memory_critic, samples.memory_states.vf)]
             outputs = [memory(x, state, starts, return_state=False)[0] for memory, state in pairs if memory is not None]
             th.stack([output.sum() for output in outputs]).sum().backward()
-        best = min(best, time.perf_counter() - start)
+        best = min(best, _clock() - start)
     return 1000 * best / len(batches)
 
 
@@ -140,13 +144,13 @@ def measure(algo: str, env_id: str, timesteps: int, seed: int) -> dict[str, Any]
     th.Tensor.backward = timer.wrap("backward", backward)  # type: ignore[method-assign]
     th.nn.utils.clip_grad_norm_ = timer.wrap("clip", clip)
     timer.active = True
-    start = time.perf_counter()
+    start = _clock()
     try:
         model.learn(total_timesteps=timesteps, reset_num_timesteps=False)
     finally:
         timer.active = False
         th.Tensor.backward, th.nn.utils.clip_grad_norm_ = backward, clip  # type: ignore[method-assign]
-    timer.seconds["learn"] = time.perf_counter() - start
+    timer.seconds["learn"] = _clock() - start
     batches_per_epoch = rollout_size // model.batch_size
     minibatches = (model._n_updates - model.n_epochs) * batches_per_epoch  # _n_updates counts epochs; less the warm-up's
     # evaluate_samples runs inside minibatch_loss; the loss terms are the rest of it, timed apart.
@@ -168,7 +172,7 @@ def _loss_seconds(model: Any) -> float:
 
     batches = list(model.rollout_buffer.get(model.batch_size))
     outputs = [model.evaluate_samples(samples) for samples in batches]
-    start = time.perf_counter()
+    start = _clock()
     for samples, (values, log_prob, entropy) in zip(batches, outputs, strict=True):
         loss_module.ppo_loss(
             log_prob=log_prob,
@@ -185,7 +189,7 @@ def _loss_seconds(model: Any) -> float:
             vf_coef=model.vf_coef,
             normalize_advantage=model.normalize_advantage,
         )
-    return (time.perf_counter() - start) / len(batches)
+    return (_clock() - start) / len(batches)
 
 
 def main(argv: list[str] | None = None) -> Path:

@@ -155,6 +155,17 @@ def test_readme_gets_the_regenerated_ratios(tmp_path: Path) -> None:
     assert not regenerate.update_readme(readme, out)  # a second pass changes nothing
 
 
+def test_readme_excerpt_stops_at_its_end_marker(tmp_path: Path) -> None:
+    out = tmp_path / "results"
+    out.mkdir()
+    (out / "ppo_throughput.md").write_text("# t\n\n<!-- readme excerpt -->\nratios\n<!-- /readme excerpt -->\nprofile\n")
+    readme = tmp_path / "README.md"
+    readme.write_text("<!-- table:ppo_throughput -->\n<!-- /table:ppo_throughput -->\n")
+    regenerate.update_readme(readme, out)
+    text = readme.read_text()
+    assert "ratios" in text and "profile" not in text
+
+
 result_tables = importlib.import_module("result_tables")
 gtrxl_sample_efficiency = importlib.import_module("result_tables.gtrxl_sample_efficiency")
 GTRXL_FIXTURE = Path(__file__).resolve().parent / "fixtures" / "gtrxl_sample_efficiency"

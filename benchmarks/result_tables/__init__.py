@@ -25,6 +25,8 @@ BOOTSTRAP_SEED = 0
 BOOTSTRAP_CONFIDENCE = 0.95
 #: The line of a table's markdown after which the part the README shows begins.
 README_EXCERPT = "<!-- readme excerpt -->"
+#: Where a table's README excerpt ends, when it does not run to the end of the table.
+README_EXCERPT_END = "<!-- /readme excerpt -->"
 
 
 def load_records(folder: Path) -> list[tuple[str, dict[str, Any]]]:

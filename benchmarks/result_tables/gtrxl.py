@@ -23,6 +23,7 @@ from result_tables import (
     versions_text,
     write_table,
 )
+from result_tables.training_profile import bound_against, where_the_time_goes
 
 TABLE = "gtrxl"
 # (n_envs, mem_len) of the acting-latency target and the bound on GTrXL / LSTM seconds per step.
@@ -34,6 +35,14 @@ GTRXL_TRAINING_RATIOS: tuple[tuple[str, str, float | None], ...] = (
     ("MemoryPPO-GRU", "MemoryPPO-LSTM", None),
 )
 GTRXL_IDENTITY_LAYERS = (1, 6, 12, 24)
+#: Why the training ratio stays where it is (read with the profile lines above it).
+GTRXL_WHY = (
+    "What remains, and why: the GTrXL's own forward and backward (two layers of attention over memory "
+    "plus chunk, position-wise MLPs and GRU gates, for the actor and the critic) is several times the "
+    "LSTM's fused kernel per minibatch, and it is already most of the GTrXL's `learn`; the bound above is "
+    "what a free update would give, so the target needs a cheaper GTrXL computation (for instance the actor "
+    "and critic memories run as one batched computation), not less PPO overhead."
+)
 CSV_HEADER = ["quantity", "key", "name", "n", "mean", "ci_low", "ci_high", "target", "met"]
 
 Runs = list[tuple[str, dict[str, Any]]]
@@ -153,6 +162,19 @@ def _training(runs: Runs, csv_rows: list[list[Any]]) -> list[str]:
     ]
 
 
+def _profile(raw: Path) -> list[str]:
+    """Where the GTrXL's training time goes, against the LSTM of this table (hidden 128), from the training profile."""
+    bound = bound_against(raw, "MemoryPPO-GTrXL", "MemoryPPO-LSTM-128")
+    if not bound:
+        return []
+    return [
+        *where_the_time_goes(raw, ("MemoryPPO-LSTM-128", "MemoryPPO-GTrXL")),
+        *bound,
+        GTRXL_WHY,
+        "",
+    ]
+
+
 def _identity(runs: Runs, csv_rows: list[list[Any]]) -> list[str]:
     """The identity-map alignments per layer-norm placement (thesis Fig. 6.13)."""
     identity = [record for _, record in runs]
@@ -221,4 +243,6 @@ def build_gtrxl(raw: Path, out: Path) -> list[Path]:
     for kind, section in (("training", _training), ("identity_map", _identity), ("markovian", _markovian)):
         if by_kind[kind]:
             lines += section(by_kind[kind], csv_rows)
+        if kind == "training" and by_kind[kind]:
+            lines += _profile(raw)
     return write_table(out, TABLE, lines, CSV_HEADER, csv_rows)

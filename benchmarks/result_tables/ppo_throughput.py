@@ -9,6 +9,7 @@ from typing import Any
 
 from result_tables import (
     README_EXCERPT,
+    README_EXCERPT_END,
     bootstrap_text,
     distinct,
     fps_rows,
@@ -22,8 +23,23 @@ from result_tables import (
     versions_text,
     write_table,
 )
+from result_tables.training_profile import where_the_time_goes
 
 TABLE = "ppo_throughput"
+#: What the profile below says about the targets that the ratios miss (read with its numbers).
+WHY_TARGETS_MISSED = [
+    "What remains, and why (read with the profile above): the ceiling times start-free chunks, and "
+    "MemoryPPO's chunks hold the rollout's episode starts, which the fused LSTM kernel (it cannot reset "
+    "mid-sequence) meets by running padded sub-sequences, `starts cost` times the start-free chunks' time; "
+    "the rollout (one acting step of both memories per env step, and the envs) is work every PPO does and "
+    "the ceiling leaves out. `free update` is therefore the most MemoryPPO / ceiling can reach without a "
+    "faster memory kernel, and the rest of the update is what PPO's own overhead still costs. RecurrentPPO "
+    "runs its LSTM one step at a time in Python whenever a minibatch holds an episode start "
+    "(sb3-contrib's `_process_sequence`), which is the gap MemoryPPO's ratio to it measures; with a free "
+    "update that ratio could grow by `headroom` at most, so the 8x target needs the measured ratio times "
+    "`headroom` to reach 8, and beyond that a faster memory kernel.",
+    "",
+]
 THROUGHPUT_ENVS = ("CartPole-v1", "sb3_memory/CueRecall-v0")
 THROUGHPUT_ALGOS = ("PPO-MlpPolicy", "RecurrentPPO-LSTM", "MemoryPPO-LSTM", "MemoryPPO-GRU", "ceiling-LSTM", "ceiling-GRU")
 PREDICT_ALGOS = ("predict-LSTM", "predict-GRU", "predict-GTrXL")
@@ -177,4 +193,8 @@ def build_ppo_throughput(raw: Path, out: Path) -> list[Path]:
         predict_lines, predict_csv = _predict(predict)
         lines += predict_lines
         csv_rows += predict_csv
+    profile = where_the_time_goes(raw, ("MemoryPPO-LSTM", "MemoryPPO-GRU"))
+    if training and profile:
+        # The README's excerpt is the ratios and predict; the profile stays in the table.
+        lines += [README_EXCERPT_END, "", *profile, *WHY_TARGETS_MISSED]
     return write_table(out, TABLE, lines, CSV_HEADER, csv_rows)
