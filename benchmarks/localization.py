@@ -19,6 +19,12 @@ action choice differs, so the times per 1000 episodes compare the methods on one
   env's reward (the belief at the true pose after each step, the thesis's reward for localizing
   early), then scored at both episode lengths of the size with sampled actions.
 
+* ``Markov (views, CNN)`` / ``Markov (views, pixels)``: the Table 3.10 analogue on 15x15 mazes:
+  Markov Localization from first-person views with 10, 5 or 0 landmark walls
+  (:mod:`sb3_memory.localization.views`), the likelihood from a CNN perceptual model trained
+  through the filter on training mazes whose landmarks take the "seen" colours, or from the raw
+  pixels; scored on the test mazes with seen and with unseen landmark colours.
+
 Seed ``s`` of every method plays the test episodes whose env seeds start at ``1000 s``, so the
 methods meet the same mazes and start poses. A cell's ``budget`` is its episodes (baselines) or
 training steps (ANL).
@@ -82,6 +88,18 @@ class Config:
     device: str = "cpu"
 
 
+@dataclasses.dataclass(frozen=True)
+class ViewsConfig:
+    """The settings of the first-person views cells (Table 3.10 analogue)."""
+
+    size: int = 15
+    landmarks: tuple[int, ...] = (10, 5, 0)
+    seeds: tuple[int, ...] = (0, 1)
+    train_steps: int = 150
+    episodes: int = 100
+    n_envs: int = 16
+
+
 QUICK = dict(
     sizes=(7,),
     n_envs=16,
@@ -94,6 +112,7 @@ QUICK = dict(
     anl_steps=(4_000,),
     anl_episodes=32,
 )
+QUICK_VIEWS = dict(size=7, landmarks=(5,), seeds=(0,), train_steps=5, episodes=16)
 QUICK_AML = [(1, 1, 5), (5, 5, 5)]
 #: Toward the thesis's scale: 1000 episodes per AML setting, 3 seeds, ANL 10x longer (many hours on 2 cores).
 FULL = dict(
@@ -135,8 +154,11 @@ def run_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
     from sb3_memory.localization.active_markov import ActiveMarkovSettings
     from sb3_memory.localization.baselines import ActiveMarkovActions, PolicyActions, localize, markov_localization
 
-    settings = Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in config.items()})
     first = EPISODE_SEED_STRIDE * cell.seed
+    as_tuples = {k: tuple(v) if isinstance(v, list) else v for k, v in config.items()}
+    if cell.policy.startswith("Markov (views"):
+        return _views_cell(cell, ViewsConfig(**as_tuples), first)
+    settings = Config(**as_tuples)
     if cell.policy == "Markov":
         size, length = _parse(cell.env_id)
         return _result(
@@ -220,9 +242,44 @@ def run_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
     return {"train_seconds": train_seconds, "train_steps": int(model.num_timesteps), "by_length": scores}
 
 
-def cells(config: Config, aml_settings: Sequence[tuple[int, int, int]]) -> list[tuple[str, list[Cell]]]:
+def _views_cell(cell: Cell, settings: ViewsConfig, first: int) -> dict[str, Any]:
+    """Markov Localization from first-person views (Table 3.10 analogue): a CNN perceptual model trained on
+    seen-colour landmarks, or the raw pixels' cosine; scored with seen and unseen landmark colours."""
+    import time
+
+    from sb3_memory.localization.baselines import RandomActions, localize
+    from sb3_memory.localization.perception import landmark_colours
+    from sb3_memory.localization.views import ViewPerception, pixel_likelihood, train_view_likelihood
+
+    landmarks = int(cell.env_id.split("landmarks")[1])
+    start = time.perf_counter()
+    if "CNN" in cell.policy:
+        model = train_view_likelihood(settings.size, landmarks, steps=cell.budget, seed=cell.seed)
+    else:
+        model = pixel_likelihood()
+    train_seconds = time.perf_counter() - start
+    scores = {}
+    for colours in ("seen", "unseen"):
+        perception = ViewPerception(model, landmarks, landmark_colours(20, seen=colours == "seen"), seed=first)
+        length = EPISODE_LENGTHS[settings.size][0] if settings.size in EPISODE_LENGTHS else 20
+        result = localize(
+            settings.size,
+            RandomActions(),
+            episode_length=length,
+            n_episodes=settings.episodes,
+            n_envs=settings.n_envs,
+            seed=first,
+            perception=perception,
+        )
+        scores[colours] = _result(result)
+    return {"train_seconds": train_seconds, "by_colours": scores}
+
+
+def cells(
+    config: Config, aml_settings: Sequence[tuple[int, int, int]], views_config: ViewsConfig
+) -> list[tuple[str, list[Cell]]]:
     """The grid as ``(record kind, cells)`` groups in the order they run: Markov, the AML settings of small
-    look-ahead, ANL, then the AML settings of look-ahead 10 (the costly ones last)."""
+    look-ahead, ANL, the first-person views, then the AML settings of look-ahead 10 (the costly ones last)."""
     markov, cheap, costly, anl = [], [], [], []
     for size, steps in zip(config.sizes, config.anl_steps, strict=True):
         for length in EPISODE_LENGTHS[size]:
@@ -234,7 +291,19 @@ def cells(config: Config, aml_settings: Sequence[tuple[int, int, int]]) -> list[
                     Cell(label, f"AML n_l={n_l} n_g={n_g} n_m={n_m}", seed, config.aml_episodes) for seed in config.aml_seeds
                 ]
         anl += [Cell(f"maze{size}", "ANL", seed, steps) for seed in config.anl_seeds]
-    return [("markov", markov), ("aml", cheap), ("anl", anl), ("aml", costly)]
+    anl.sort(key=lambda cell: cell.seed)  # every size once before any second seed: a cut run still covers the sizes
+    views = [
+        Cell(
+            f"maze{views_config.size}-landmarks{k}",
+            f"Markov (views, {model})",
+            seed,
+            views_config.train_steps if model == "CNN" else 0,
+        )
+        for k in views_config.landmarks
+        for model, seeds in (("CNN", views_config.seeds), ("pixels", views_config.seeds[:1]))
+        for seed in seeds
+    ]
+    return [("markov", markov), ("aml", cheap), ("anl", anl), ("views", views), ("aml", costly)]
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -242,18 +311,22 @@ def main(argv: Sequence[str] | None = None) -> None:
     budget = parser.add_mutually_exclusive_group()
     budget.add_argument("--quick", action="store_true", help="7x7 only, two AML settings, 4k ANL steps (a minute)")
     budget.add_argument("--full", action="store_true", help="1000 episodes per AML setting, 3 seeds, ANL trained 10x longer")
-    parser.add_argument("--methods", nargs="+", default=["Markov", "AML", "ANL"], choices=["Markov", "AML", "ANL"])
+    methods = ["Markov", "AML", "ANL", "Views"]
+    parser.add_argument("--methods", nargs="+", default=methods, choices=methods, help="the parts of the grid to run")
     parser.add_argument("--out", type=Path, default=RAW / TABLE)
     args = parser.parse_args(argv)
     config = Config(**QUICK) if args.quick else Config(**FULL) if args.full else Config()
     # As JSON reads it back (lists, not tuples): a rerun recognises the cells done with this config.
     record = json.loads(json.dumps(dataclasses.asdict(config)))
-    for kind, group in cells(config, QUICK_AML if args.quick else AML_SETTINGS):
-        chosen = [c for c in group if c.policy.split()[0] in args.methods]
+    views_config = ViewsConfig(**QUICK_VIEWS) if args.quick else ViewsConfig()
+    views_record = json.loads(json.dumps(dataclasses.asdict(views_config)))
+    for kind, group in cells(config, QUICK_AML if args.quick else AML_SETTINGS, views_config):
+        chosen = [c for c in group if ("Views" if kind == "views" else c.policy.split()[0]) in args.methods]
         if kind == "aml" and chosen and "n_l=10" in chosen[0].policy:
             _run_costly(chosen, record, args.out)
         elif chosen:
-            run_grid(chosen, run_cell, table=TABLE, kind=kind, config=record, out=args.out, workers=1)
+            shared = views_record if kind == "views" else record
+            run_grid(chosen, run_cell, table=TABLE, kind=kind, config=shared, out=args.out, workers=1)
 
 
 def _over_cap(out: Path, config: dict[str, Any]) -> set[tuple[str, str]]:

@@ -30,6 +30,7 @@ __all__ = [
     "ActionChooser",
     "ActiveMarkovActions",
     "LocalizationResult",
+    "Perception",
     "PolicyActions",
     "RandomActions",
     "active_markov_localization",
@@ -70,6 +71,16 @@ class ActionChooser(Protocol):
     ) -> np.ndarray:
         """``[B]`` int64 actions from the beliefs ``[B, 4, M, N]``, the maps ``[B, M, N]`` (bool, True free)
         and their depth and move tables (``[B, 4, M, N]``, :func:`~sb3_memory.localization.belief.map_tables`)."""
+
+
+class Perception(Protocol):
+    """A perceptual model inside :func:`localize`: the likelihood maps of the observations at the true poses."""
+
+    def reset(self, free: th.Tensor) -> None:
+        """New episodes on the maps ``[B, M, N]`` (bool, True free)."""
+
+    def __call__(self, poses: np.ndarray) -> th.Tensor:
+        """``[B, 4, M, N]`` likelihood maps of what the agents at ``poses`` ``[B, 3]`` observe."""
 
 
 class RandomActions:
@@ -158,6 +169,7 @@ def localize(
     n_envs: int = 16,
     split: str = "test",
     seed: int = 0,
+    perception: Perception | None = None,
 ) -> LocalizationResult:
     """Play ``n_episodes`` of :class:`LocalizationMaze` with the exact filter and the actions of ``choose``.
 
@@ -166,6 +178,8 @@ def localize(
     :param n_episodes: episodes to play. :param n_envs: episodes run at once.
     :param split: the mazes: ``"test"`` (the held-out set, as the thesis scores) or ``"train"``.
     :param seed: seeds the envs (env ``i`` of round ``r`` gets ``seed + r * n_envs + i``) and the actions.
+    :param perception: the likelihood maps from the true poses (e.g. first-person views,
+        :class:`~sb3_memory.localization.views.ViewPerception`); None: the one-hot depth model.
     :return: the accuracy, per episode and overall, and the wall time.
     """
     if n_episodes < 1 or n_envs < 1:
@@ -177,18 +191,25 @@ def localize(
     played = 0
     while played < n_episodes:
         batch = envs[: min(len(envs), n_episodes - played)]
-        observations = [env.reset(seed=seed + played + i)[0] for i, env in enumerate(batch)]
+        resets = [env.reset(seed=seed + played + i) for i, env in enumerate(batch)]
+        observations = [obs for obs, _ in resets]
+        poses = np.stack([info["pose"] for _, info in resets])
         free = th.as_tensor(np.stack([obs["map"] for obs in observations]) > 0.5)
+        if perception is not None:
+            perception.reset(free)
         depths, moves = map_tables(free)  # once per episode: the map does not change within it
         prior = uniform_prior(free)
         belief = th.zeros_like(prior)
         restart = th.ones(len(batch), dtype=th.bool)
         action = th.full((len(batch),), -1, dtype=th.int64)
         choose.reset(len(batch))
-        poses = None
         for t in range(batch[0].episode_length + 1):
-            observed = th.as_tensor(np.stack([obs["depth"] for obs in observations]).argmax(-1))
-            belief = filter_step(belief, restart, prior, moves, action, depth_likelihood(depths, observed, LIKELIHOOD_FLOOR))
+            if perception is None:
+                observed = th.as_tensor(np.stack([obs["depth"] for obs in observations]).argmax(-1))
+                likelihood = depth_likelihood(depths, observed, LIKELIHOOD_FLOOR)
+            else:
+                likelihood = perception(poses)
+            belief = filter_step(belief, restart, prior, moves, action, likelihood)
             if t == batch[0].episode_length:
                 break
             restart = th.zeros_like(restart)
@@ -196,7 +217,6 @@ def localize(
             steps = [env.step(int(a)) for env, a in zip(batch, action.tolist(), strict=True)]
             observations = [step[0] for step in steps]
             poses = np.stack([step[4]["pose"] for step in steps])
-        assert poses is not None, "an episode lasts at least one step"
         correct.append((belief_argmax(belief).numpy() == poses).all(axis=1))
         played += len(batch)
     seconds = time.perf_counter() - start

@@ -147,3 +147,25 @@ def render_views(
     views = np.zeros((ORIENTATIONS, rows, cols, 3, height, n_rays), dtype=np.float32)
     views[:, cells[:, 0], cells[:, 1]] = image.transpose(1, 0, 2, 3, 4)
     return views
+
+
+def landmark_colours(count: int, seen: bool, seed: int = 0) -> np.ndarray:
+    """A palette of ``count`` landmark colours ``[count, 3]``: hues in [0, 0.5) if ``seen``, else in [0.5, 1).
+
+    Training draws landmark colours from the seen palette only; "unseen" test mazes use the other half
+    of the colour wheel (thesis Table 3.10's unseen textures).
+    """
+    rng = np.random.default_rng([seed, int(seen)])
+    hue = rng.uniform(0.0, 0.5, count) + (0.0 if seen else 0.5)
+    phase = 2 * np.pi * (hue[:, None] - np.array([0.0, 1 / 3, 2 / 3]))
+    return (0.5 + 0.45 * np.cos(phase)).astype(np.float32)  # bright, saturated, none of them the plain grey
+
+
+def place_landmarks(free: np.ndarray, count: int, palette: np.ndarray, rng: np.random.Generator) -> dict:
+    """``count`` wall cells next to a free cell (seen from somewhere), each with a colour drawn from ``palette``."""
+    free = np.asarray(free, dtype=bool)
+    padded = np.pad(free, 1)
+    near = padded[:-2, 1:-1] | padded[2:, 1:-1] | padded[1:-1, :-2] | padded[1:-1, 2:]
+    walls = np.argwhere(~free & near)
+    chosen = rng.choice(len(walls), min(count, len(walls)), replace=False) if count else []
+    return {tuple(int(v) for v in walls[i]): tuple(palette[rng.integers(len(palette))].tolist()) for i in chosen}
