@@ -24,6 +24,7 @@ from result_tables import (
     bootstrap_text,
     distinct,
     generated_line,
+    load_records,
     load_table,
     machine_text,
     markdown_table,
@@ -91,7 +92,7 @@ class Scores:
 
 def _collect(raw: Path) -> tuple[list[dict[str, Any]], dict[str, dict[Column, Scores]], dict[int, list[float]], dict[str, Any]]:
     """Per method (AML per setting) and column, the scores; per size, the ANL training times; one config."""
-    records = [record for _, record in load_table(raw, TABLE)]
+    records = [record for _, record in load_table(raw, TABLE) if record["kind"] != "views"]
     config = records[-1]["config"]
     records = [r for r in records if r["config"] == config]  # the latest budget only
     scores: dict[str, dict[Column, Scores]] = defaultdict(lambda: defaultdict(Scores))
@@ -157,7 +158,17 @@ def build_localization(raw: Path, out: Path) -> list[Path]:
         README_EXCERPT,
         "",
     ]
-    header = ["maze", "steps", "method", "setting", "accuracy [95% CI]", "s / 1000 ep.", "thesis acc.", "thesis s / 1000"]
+    header = [
+        "maze",
+        "steps",
+        "method",
+        "setting",
+        "seeds",
+        "accuracy [95% CI]",
+        "s / 1000 ep.",
+        "thesis acc.",
+        "thesis s / 1000",
+    ]
     rows, csv_rows = [], []
     means: dict[str, dict[Column, tuple[float, float]]] = defaultdict(dict)
     for column in columns:
@@ -172,7 +183,7 @@ def build_localization(raw: Path, out: Path) -> list[Path]:
             thesis_cells = [f"{thesis[1]:.3f}", f"{thesis[0]:g}"] if thesis else ["", ""]
             size_text, length_text = f"{column[0]}x{column[0]}", str(column[1])
             if chosen is None:
-                rows.append([size_text, length_text, method, "none qualifies", "", "", *thesis_cells])
+                rows.append([size_text, length_text, method, "none qualifies", "", "", "", *thesis_cells])
                 continue
             setting, found = chosen
             mean, low, high = found.interval()
@@ -192,14 +203,77 @@ def build_localization(raw: Path, out: Path) -> list[Path]:
             counts = [len(found.seeds), len(found.correct)]
             numbers = [number(mean), number(low), number(high), number(found.time)]
             csv_rows.append([*column, method, setting_text, *counts, *numbers, *(thesis[::-1] if thesis else ["", ""])])
-    lines += [*markdown_table(header, rows, "lrllrrrr"), ""]
+    lines += [*markdown_table(header, rows, "lrllrrrrr"), ""]
     lines += _summary(means, columns)
     lines += _verdicts(means, columns)
     lines += ["## Every AML setting", "", *_sweep(scores, columns), ""]
     anl_train = [f"{size}x{size}: {np.mean(times):.0f} s" for size, times in sorted(training.items())]
     if anl_train:
         lines += [f"ANL training time (mean over seeds): {', '.join(anl_train)}.", ""]
+    lines += _views_section(raw, csv_rows)
     return write_table(out, TABLE, lines, CSV_HEADER, csv_rows)
+
+
+def _views_section(raw: Path, csv_rows: list[list[Any]]) -> list[str]:
+    """The Table 3.10 analogue: Markov Localization from first-person views by landmarks and colours."""
+    records = [record for _, record in load_records(raw / TABLE) if record["kind"] == "views"]
+    if not records:
+        return []
+    config = records[-1]["config"]
+    records = [r for r in records if r["config"] == config]
+    by_cell: dict[tuple[int, str, str], Scores] = defaultdict(Scores)
+    trained: dict[tuple[int, str], list[float]] = defaultdict(list)
+    for record in records:
+        landmarks = int(record["cell"]["env_id"].split("landmarks")[1])
+        model = record["cell"]["policy"]
+        trained[(landmarks, model)].append(record["metrics"]["train_seconds"])
+        for colours, result in record["metrics"]["by_colours"].items():
+            by_cell[(landmarks, model, colours)].add(record["cell"]["seed"], result)
+    lines = [
+        "## First-person views with a learned perceptual model (a 2D analogue of thesis Table 3.10)",
+        "",
+        f"Markov Localization (random actions, {config['size']}x{config['size']} test mazes, the short episode length) "
+        "from first-person views of the suite's ray caster with landmark walls in colours of their own; observations "
+        "carry a random brightness and pixel noise against the clean memory images. `CNN`: the perceptual model trained "
+        f"through the filter for {config['train_steps']} training mazes whose landmarks take the seen colours (seeds "
+        f"{config['seeds']}); `pixels`: the raw pixels' cosine (no training). {config['episodes']} episodes per cell "
+        "and seed. Thesis Table 3.10 (ViZDoom, Markov Localization with ResNet-18 features, 10 / 5 / 0 landmarks): "
+        "seen textures 0.716 / 0.657 / 0.641, unseen 0.702 / 0.669 / 0.652. Not run: AML and ANL on views.",
+        "",
+    ]
+    header = ["landmarks", "perception", "seeds", "seen colours [95% CI]", "unseen colours [95% CI]", "s / 1000 ep."]
+    rows = []
+    for landmarks, model in sorted(trained, key=lambda key: (-key[0], key[1])):
+        row = [str(landmarks), model.removeprefix("Markov (views, ").rstrip(")"), str(len(trained[(landmarks, model)]))]
+        for colours in ("seen", "unseen"):
+            found = by_cell[(landmarks, model, colours)]
+            mean, low, high = found.interval()
+            row.append(f"{mean:.3f} [{low:.3f}, {high:.3f}]")
+            counts = [len(found.seeds), len(found.correct)]
+            numbers = [number(mean), number(low), number(high), number(found.time)]
+            csv_rows.append([config["size"], f"views-{colours}", model, f"landmarks={landmarks}", *counts, *numbers, "", ""])
+        row.append(f"{np.mean([by_cell[(landmarks, model, c)].time for c in ('seen', 'unseen')]):.0f}")
+        rows.append(row)
+    verdicts = []
+    cnn, pixels = "Markov (views, CNN)", "Markov (views, pixels)"
+    pairs = [(k, c) for (k, m, c) in by_cell if m == cnn and (k, pixels, c) in by_cell]
+    if pairs:
+        wins = sum(by_cell[(k, cnn, c)].accuracy > by_cell[(k, pixels, c)].accuracy for k, c in pairs)
+        verdict = "met" if wins == len(pairs) else "NOT MET"
+        verdicts.append(
+            f"The learned CNN more accurate than the raw pixels' cosine: {wins} of {len(pairs)} cells, **{verdict}**."
+        )
+    counts = sorted({k for (k, m, _) in by_cell if m == cnn})
+    if len(counts) > 1:
+        most, fewest = counts[-1], counts[0]
+        colours = [c for c in ("seen", "unseen") if (most, cnn, c) in by_cell and (fewest, cnn, c) in by_cell]
+        wins = sum(by_cell[(most, cnn, c)].accuracy > by_cell[(fewest, cnn, c)].accuracy for c in colours)
+        verdict = "met" if wins == len(colours) else "NOT MET"
+        verdicts.append(
+            f"Landmarks make localization easier (thesis §3.4.4), CNN with {most} against {fewest} landmarks: "
+            f"{wins} of {len(colours)} colour settings, **{verdict}**."
+        )
+    return [*lines, *markdown_table(header, rows, "rlrrrr"), "", *verdicts, ""]
 
 
 def _summary(means: dict[str, dict[Column, tuple[float, float]]], columns: list[Column]) -> list[str]:

@@ -84,3 +84,23 @@ def test_bad_shapes_say_what_to_change() -> None:
         ViewEncoder((3, 16, 24))(th.zeros(2, 3, 8, 8))
     with pytest.raises(ValueError, match="observation features have size 3"):
         CosineLikelihood()(th.zeros(1, 3), th.zeros(1, 4, 7, 7, 5), th.ones(1, 7, 7, dtype=th.bool))
+
+
+def test_views_of_landmark_mazes_localize_better_than_the_depth_alone() -> None:
+    from sb3_memory.localization.baselines import RandomActions, localize
+    from sb3_memory.localization.perception import landmark_colours
+    from sb3_memory.localization.views import ViewPerception, pixel_likelihood, train_view_likelihood
+
+    seen, unseen = landmark_colours(20, seen=True), landmark_colours(20, seen=False)
+    assert not np.isclose(seen[:, None], unseen[None]).all(-1).any()  # no colour in both palettes
+    # Same episodes (seed): the view of the true pose, with landmarks, tells more than one depth.
+    depth = localize(7, RandomActions(), n_episodes=16, n_envs=16, seed=5)
+    views = localize(
+        7, RandomActions(), n_episodes=16, n_envs=16, seed=5, perception=ViewPerception(pixel_likelihood(), 5, unseen)
+    )
+    assert views.accuracy > depth.accuracy, (views.accuracy, depth.accuracy)
+    trained = train_view_likelihood(7, 5, steps=2, poses_per_step=8)
+    assert (
+        not trained.training
+        and localize(7, RandomActions(), n_episodes=4, perception=ViewPerception(trained, 5, seen)).episodes == 4
+    )
