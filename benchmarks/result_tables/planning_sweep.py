@@ -233,6 +233,7 @@ class Section:
         self.label = f"{self.kind}-N{self.n_train}-{self.config['epochs']}ep"
         self.csv: list[list[Any]] = []
         self.verdicts: list[str] = []
+        self.scope = ""  # what the verdicts are computed over, for their heading
 
     def seeds_planned(self) -> list[int]:
         return list(self.config["grid"]["seeds"])
@@ -448,7 +449,8 @@ class Section:
         shared = [s for s in self.settings_planned() if all((m, s) in self.cells for m in MODELS)]
         if not shared:
             return ["Not judged yet: no setting has runs of both models."]
-        lines = [f"Over the {len(shared)} settings (K, F) that both models have run:"]
+        self.scope = f" (over the {len(shared)} settings (K, F) both models have run)"
+        lines = []
         bests = {m: _best(self.cells, m, shared) for m in MODELS}
         vin_best, gppn_best = (self.cells[(m, bests[m])] for m in ("VIN", "GPPN"))  # type: ignore[index]
         lines.append(better_verdict("GPPN >= VIN test %Opt, each at its best (K, F)", _mean(gppn_best), _mean(vin_best)))
@@ -468,8 +470,10 @@ class Section:
                 f"GPPN >= VIN test %Opt at every {name} (each model's best {other}, Table {table}): "
                 f"{wins} of {total}, {held(wins == total > 0)}."
             )
-        if ours:
+        if len(shared) >= 2:
             lines += robustness_verdicts(ours)
+        else:
+            lines.append("Fig. 3.2, hyperparameter robustness: not judged yet (one setting has runs of both models).")
         common = [s for s in self.settings_planned() if all(len(self.cells.get((m, s), [])) >= 2 for m in MODELS)]
         if common:
             stds = {m: [float(np.std([_test(r) for r in self.cells[(m, s)]])) for s in common] for m in MODELS}
@@ -610,7 +614,7 @@ def build_planning_sweep(raw: Path, out: Path) -> list[Path]:
         body, judged, ours, thesis = section.build()
         lines += body
         csv_rows += section.csv
-        verdicts += [f"{section.config_line()[3:]}:", "", *[f"- {line}" for line in judged], ""]
+        verdicts += [f"{section.config_line()[3:]}{section.scope}:", "", *[f"- {line}" for line in judged], ""]
         if plotted is None and ours:
             plotted = (ours, thesis, section.config_line()[3:])
     written = write_table(out, TABLE, [*lines, *verdicts], CSV_HEADER, csv_rows)
