@@ -22,6 +22,7 @@ from pathlib import Path
 from result_tables import README_EXCERPT, README_EXCERPT_END, write_text
 from result_tables.cemrl import build_cemrl
 from result_tables.env_speed import build_env_speed
+from result_tables.exploration_study import build_exploration_study
 from result_tables.gtrxl import build_gtrxl
 from result_tables.gtrxl_sample_efficiency import build_gtrxl_sample_efficiency
 from result_tables.localization import build_localization
@@ -53,6 +54,7 @@ TABLES: dict[str, Callable[[Path, Path], list[Path]]] = {
     "cemrl": build_cemrl,
     "localization": build_localization,
     "training_profile": build_training_profile,
+    "exploration_study": build_exploration_study,
 }
 
 
