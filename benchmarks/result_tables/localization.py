@@ -189,17 +189,9 @@ def build_localization(raw: Path, out: Path) -> list[Path]:
             mean, low, high = found.interval()
             means[method][column] = (mean, found.time)
             setting_text = setting.removeprefix("AML ") if method.startswith("AML") else ""
-            rows.append(
-                [
-                    size_text,
-                    length_text,
-                    method,
-                    setting_text,
-                    f"{mean:.3f} [{low:.3f}, {high:.3f}]",
-                    f"{found.time:.1f}",
-                    *thesis_cells,
-                ]
-            )
+            interval = f"{mean:.3f} [{low:.3f}, {high:.3f}]"
+            seeds = f"{len(found.seeds)} x {len(found.correct) // len(found.seeds)}"
+            rows.append([size_text, length_text, method, setting_text, seeds, interval, f"{found.time:.1f}", *thesis_cells])
             counts = [len(found.seeds), len(found.correct)]
             numbers = [number(mean), number(low), number(high), number(found.time)]
             csv_rows.append([*column, method, setting_text, *counts, *numbers, *(thesis[::-1] if thesis else ["", ""])])
@@ -313,15 +305,19 @@ def _verdicts(means: dict[str, dict[Column, tuple[float, float]]], columns: list
         if not shared:
             continue
         wins = [c for c in shared if anl[c][0] > found[c][0]]
-        verdict = "met" if len(wins) == len(shared) == len(columns) else "NOT MET"
-        lines.append(f"Target: ANL accuracy above {rival} in every column: {len(wins)} of {len(shared)}, **{verdict}**.")
+        verdict = "met" if len(wins) == len(columns) else "NOT MET"
+        missing = f" ({len(columns) - len(shared)} without both)" if len(shared) < len(columns) else ""
+        lines.append(
+            f"Target: ANL accuracy above {rival} in every column: {len(wins)} of {len(columns)}{missing}, **{verdict}**."
+        )
     fast = means.get("AML (fast)", {})
     shared = [c for c in columns if c in anl and c in fast]
     if shared:
         faster = [c for c in shared if anl[c][1] < fast[c][1]]
-        verdict = "met" if len(faster) == len(shared) else "NOT MET"
+        verdict = "met" if len(faster) == len(columns) else "NOT MET"
+        missing = f" ({len(columns) - len(shared)} without both)" if len(shared) < len(columns) else ""
         lines.append(
-            f"Target: ANL time per 1000 episodes below AML (fast)'s: {len(faster)} of {len(shared)} columns, **{verdict}**."
+            f"Target: ANL time per 1000 episodes below AML (fast)'s: {len(faster)} of {len(columns)}{missing}, **{verdict}**."
         )
     return [*lines, ""] if lines else []
 

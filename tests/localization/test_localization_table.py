@@ -53,14 +53,14 @@ def test_fast_and_slow_follow_the_runtime_rules_and_verdicts_follow_the_numbers(
     raw = write_raw(tmp_path, anl_correct=[1, 1, 1, 0])
     md, csv = build_localization(raw, tmp_path)
     text = md.read_text()
-    assert "| 7x7 | 15 | AML (fast) | n_l=1 n_g=1 n_m=5 | 0.500" in text
-    assert "| 7x7 | 15 | AML (slow) | n_l=5 n_g=5 n_m=5 | 0.750" in text
+    assert "| 7x7 | 15 | AML (fast) | n_l=1 n_g=1 n_m=5 | 1 x 4 | 0.500" in text
+    assert "| 7x7 | 15 | AML (slow) | n_l=5 n_g=5 n_m=5 | 1 x 4 | 0.750" in text
     # At 30 steps the n_l=5 n_g=5 run takes 90 s per 1000 episodes, above the 50 s of training.
-    assert "| 7x7 | 30 | AML (slow) | n_l=1 n_g=1 n_m=5 | 0.500" in text
+    assert "| 7x7 | 30 | AML (slow) | n_l=1 n_g=1 n_m=5 | 1 x 4 | 0.500" in text
     assert "over cap (500 s)" in text
     assert "ANL accuracy above Markov in every column: 2 of 2, **met**" in text
     assert "ANL accuracy above AML (fast) in every column: 2 of 2, **met**" in text
-    assert "below AML (fast)'s: 2 of 2 columns, **met**" in text
+    assert "below AML (fast)'s: 2 of 2, **met**" in text
     again = tmp_path / "again"
     again.mkdir()
     assert [p.read_bytes() for p in build_localization(raw, again)] == [md.read_bytes(), csv.read_bytes()]
