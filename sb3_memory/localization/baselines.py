@@ -121,10 +121,10 @@ class ActiveMarkovActions:
         settings = self.settings
         actions = rng.integers(3, size=len(belief))
         poses, weights, concentrated = hypotheses(belief.numpy(), settings.concentration, settings.threshold)
-        depths, moves = depths.numpy(), moves.numpy()
         plan = np.flatnonzero((self.queued == 0) & concentrated)
         if len(plan):
-            expected = expected_entropy(poses[plan], weights[plan], depths[plan], moves[plan], settings.look_ahead)
+            table_depths, table_moves = depths.numpy()[plan], moves.numpy()[plan]
+            expected = expected_entropy(poses[plan], weights[plan], table_depths, table_moves, settings.look_ahead)
             best = action_sequences(settings.look_ahead)[expected.argmin(axis=1), : settings.greediness]
             self.queue[plan] = best[:, ::-1]  # reversed: the next action is the last one queued
             self.queued[plan] = settings.greediness

@@ -131,7 +131,7 @@ def render_views(
     rows, cols = free.shape
     grid = np.ones((rows + 2, cols + 2), dtype=np.int64)  # a solid border: every ray ends on a wall
     grid[1:-1, 1:-1] = np.where(free, 0, 1)
-    palette = [(0.0, 0.0, 0.0), PLAIN_WALL]
+    palette: list[tuple[float, ...]] = [(0.0, 0.0, 0.0), PLAIN_WALL]
     for index, ((row, col), colour) in enumerate((landmarks or {}).items()):
         if free[row, col]:
             raise ValueError(f"landmark {(row, col)} is a free cell, not a wall")
@@ -167,5 +167,5 @@ def place_landmarks(free: np.ndarray, count: int, palette: np.ndarray, rng: np.r
     padded = np.pad(free, 1)
     near = padded[:-2, 1:-1] | padded[2:, 1:-1] | padded[1:-1, :-2] | padded[1:-1, 2:]
     walls = np.argwhere(~free & near)
-    chosen = rng.choice(len(walls), min(count, len(walls)), replace=False) if count else []
+    chosen = rng.choice(len(walls), min(count, len(walls)), replace=False) if count else np.zeros(0, dtype=np.int64)
     return {tuple(int(v) for v in walls[i]): tuple(palette[rng.integers(len(palette))].tolist()) for i in chosen}

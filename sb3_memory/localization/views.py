@@ -13,6 +13,8 @@ colours (:func:`~sb3_memory.localization.perception.landmark_colours`).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch as th
 from torch import nn
@@ -34,7 +36,7 @@ BRIGHTNESS = (0.7, 1.3)
 PIXEL_NOISE = 0.2
 #: The camera: 12 rays over 60 degrees, 12 pixels high (a narrow, coarse view, so that one view rarely
 #: settles the pose).
-CAMERA = dict(n_rays=12, height=12, fov=60.0)
+CAMERA: dict[str, Any] = dict(n_rays=12, height=12, fov=60.0)
 
 
 def noisy(views: th.Tensor, generator: th.Generator) -> th.Tensor:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch as th
 from stable_baselines3.common.env_util import make_vec_env
@@ -44,18 +46,22 @@ def test_policy_actions_on_the_filter_belief_are_the_policy_predict_actions() ->
 
     env = make_vec_env("sb3_memory/LocalizationMaze-v0", n_envs=4, seed=0, env_kwargs=dict(split="test", episode_length=8))
     model = MemoryPPO(ActiveNeuralLocalizationPolicy, env, n_steps=8, seed=0, device="cpu", policy_kwargs=dict(hidden_size=32))
-    chooser = PolicyActions(model.policy, deterministic=True)
     taken: list[np.ndarray] = []
-    recording = lambda *args: taken.append(chooser(*args)) or taken[-1]  # noqa: E731
-    recording.reset = chooser.reset  # type: ignore[attr-defined]
-    localize(7, recording, episode_length=8, n_episodes=4, n_envs=4, seed=0)  # type: ignore[arg-type]
-    first = [inner.reset(seed=i)[0] for i, inner in enumerate(env.envs)]  # localize's env seeds: seed + i
+
+    class Recording(PolicyActions):
+        def __call__(self, belief: th.Tensor, free: th.Tensor, depths: th.Tensor, moves: th.Tensor, rng: Any) -> np.ndarray:
+            taken.append(super().__call__(belief, free, depths, moves, rng))
+            return taken[-1]
+
+    localize(7, Recording(model.policy, deterministic=True), episode_length=8, n_episodes=4, n_envs=4, seed=0)
+    envs = env.envs  # type: ignore[attr-defined]  # a DummyVecEnv
+    first = [inner.reset(seed=i)[0] for i, inner in enumerate(envs)]  # localize's env seeds: seed + i
     obs = {key: np.stack([o[key] for o in first]) for key in first[0]}
     state, starts = None, np.ones(4, dtype=bool)
     for step in range(8):
         actions, state = model.predict(obs, state, starts, deterministic=True)
         np.testing.assert_array_equal(actions, taken[step])
-        results = [e.step(int(a)) for e, a in zip(env.envs, actions, strict=True)]
+        results = [e.step(int(a)) for e, a in zip(envs, actions, strict=True)]
         obs = {key: np.stack([r[0][key] for r in results]) for key in obs}
         starts = np.zeros(4, dtype=bool)
     env.close()
