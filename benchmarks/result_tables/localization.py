@@ -198,7 +198,7 @@ def build_localization(raw: Path, out: Path) -> list[Path]:
     lines += [*markdown_table(header, rows, "lrllrrrrr"), ""]
     lines += _summary(means, columns)
     lines += _verdicts(means, columns)
-    lines += ["## Every AML setting", "", *_sweep(scores, columns), ""]
+    lines += ["### Every AML setting", "", *_sweep(scores, columns), ""]
     anl_train = [f"{size}x{size}: {np.mean(times):.0f} s" for size, times in sorted(training.items())]
     if anl_train:
         lines += [f"ANL training time (mean over seeds): {', '.join(anl_train)}.", ""]
@@ -222,7 +222,7 @@ def _views_section(raw: Path, csv_rows: list[list[Any]]) -> list[str]:
         for colours, result in record["metrics"]["by_colours"].items():
             by_cell[(landmarks, model, colours)].add(record["cell"]["seed"], result)
     lines = [
-        "## First-person views with a learned perceptual model (a 2D analogue of thesis Table 3.10)",
+        "### First-person views with a learned perceptual model (a 2D analogue of thesis Table 3.10)",
         "",
         f"Markov Localization (random actions, {config['size']}x{config['size']} test mazes, the short episode length) "
         "from first-person views of the suite's ray caster with landmark walls in colours of their own; observations "
