@@ -222,6 +222,8 @@ class ActorLearnerDistillation(BaseAlgorithm):
         #: Per learn(): time the learner waited for data and the actors' env steps per second.
         self.timings: dict[str, float] = {}
         self._actor_process: ActorProcess | None = None
+        #: The Ray actors of the last ``learn`` with ``backend="ray"`` (:class:`~sb3_memory.distill.ray_ald.RayProcesses`).
+        self.ray_processes: Any = None
         if _init_setup_model:
             self._setup_model()
 
@@ -251,7 +253,7 @@ class ActorLearnerDistillation(BaseAlgorithm):
         return ["policy", "learner", "policy.optimizer", "learner.optimizer"], []
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "learner", "_actor_process", "env_source"]
+        return [*super()._excluded_save_params(), "learner", "_actor_process", "ray_processes"]
 
     # --- training -------------------------------------------------------------------------------
 
