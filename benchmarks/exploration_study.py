@@ -130,7 +130,7 @@ def resolve(task: dict[str, Any], setting: str) -> dict[str, Any]:
     """
     if setting not in SETTINGS:
         raise ValueError(f"unknown setting {setting!r}; the settings are {list(SETTINGS)}")
-    resolved = {**task, "ent_coef_final": None, "norm_obs": False, "norm_reward": False}
+    resolved: dict[str, Any] = {**task, "ent_coef_final": None, "norm_obs": False, "norm_reward": False}
     unknown = set(SETTINGS[setting]) - set(resolved)
     if unknown:
         raise ValueError(f"setting {setting!r} changes {sorted(unknown)}, which no task has")
@@ -160,7 +160,7 @@ def _callbacks() -> tuple[type, type]:
 
         def _on_rollout_end(self) -> None:
             fraction = min(1.0, self.num_timesteps / self.total_timesteps)
-            self.model.ent_coef = self.start + (self.end - self.start) * fraction
+            self.model.ent_coef = self.start + (self.end - self.start) * fraction  # type: ignore[attr-defined]
 
     class SuccessCurve(BaseCallback):
         """Success rate of the training episodes that end in each window of ``window`` env steps."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,7 @@ DEFAULT_CONFIG = {"tasks": {env_id: dataclasses.asdict(task) for env_id, task in
 
 
 def _record(
-    env_id: str, setting: str, seed: int, success: list[float | None], config: dict[str, Any] | None = None
+    env_id: str, setting: str, seed: int, success: Sequence[float | None], config: dict[str, Any] | None = None
 ) -> dict[str, Any]:
     """A raw record as ``run_grid`` writes it, with a learning curve of ``success`` per window."""
     config = config or DEFAULT_CONFIG
@@ -31,7 +32,7 @@ def _record(
         "config": config,
         "metrics": {
             "window_end": [window * (i + 1) for i in range(len(success))],
-            "success": success,
+            "success": list(success),
             "episodes": [100] * len(success),
             "fps": 1000.0 + seed,
             "settings": study.resolve(config["tasks"][env_id], setting),
