@@ -550,6 +550,7 @@ def _plot(path: Path, ours: dict[str, list[float]], thesis: dict[str, list[float
 
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     figure, axis = plt.subplots(figsize=(6, 4))
     for model, color in zip(MODELS, ("tab:blue", "tab:orange"), strict=True):
@@ -557,6 +558,7 @@ def _plot(path: Path, ours: dict[str, list[float]], thesis: dict[str, list[float
         axis.plot(n, ours[model], color=color, marker="o", label=f"{model} (ours)")
         if thesis:
             axis.plot(n, thesis[model], color=color, linestyle="--", label=f"{model} (thesis, same settings)")
+    axis.xaxis.set_major_locator(MaxNLocator(integer=True))
     axis.set_xlabel("top n settings (K, F)")
     axis.set_ylabel("average test %Opt")
     axis.set_title(title, fontsize=9)
@@ -616,7 +618,9 @@ def build_planning_sweep(raw: Path, out: Path) -> list[Path]:
         csv_rows += section.csv
         verdicts += [f"{section.config_line()[3:]}{section.scope}:", "", *[f"- {line}" for line in judged], ""]
         if plotted is None and ours:
-            plotted = (ours, thesis, section.config_line()[3:])
+            c = section.config
+            title = f"Fig. 3.2: 15x15 {c['kernel']}, N = {section.n_train:,}, {c['epochs']} epochs"
+            plotted = (ours, thesis, title)
     written = write_table(out, TABLE, [*lines, *verdicts], CSV_HEADER, csv_rows)
     if plotted is None:
         return written
