@@ -53,7 +53,7 @@ def _synthetic_raw(raw: Path) -> None:
     solved, stuck = [0.0, 0.5, 0.97, 1.0, 1.0], [0.0, 0.0, 0.0, 0.0, 0.0]
     records = [_record(IMAZE, "default", seed, solved if seed % 2 else stuck) for seed in range(4)]
     records += [_record(IMAZE, "ent_coef 0.03", seed, [0.0, 0.3 + 0.1 * seed, 0.96, 0.99, 1.0]) for seed in range(4)]
-    records += [_record(IMAZE, "ent_coef 0.1", seed, solved) for seed in range(2)]  # 2 seeds: not judged
+    records.append(_record(IMAZE, "ent_coef 0.1", 0, solved))  # one seed: not judged
     for setting in ("default", "n_envs 8"):
         records += [_record(GOAL_SEARCH, setting, seed, [0.3, 0.4, 0.5 + 0.05 * seed, 0.6]) for seed in range(4)]
     quick = {"tasks": {env_id: {**task, "window": 1024} for env_id, task in DEFAULT_CONFIG["tasks"].items()}}
@@ -74,7 +74,7 @@ def test_the_table_regenerates_byte_identically_and_picks_the_setting_that_solve
     for name in ("exploration_study.md", "exploration_study.csv"):
         assert (first / name).read_bytes() == (second / name).read_bytes(), f"{name} differs between two regenerations"
     table = (first / "exploration_study.md").read_text()
-    assert "**Default grid: 18 of 88 cells done**" in table
+    assert "**Default grid: 17 of 88 cells done**" in table
     assert "Chosen setting for I-Maze 9x9: **ent_coef 0.03** (lower bound" in table
     assert "Chosen setting for Goal-Search 7: **default** (no setting's lower bound is above" in table
     assert "| ent_coef 0.03 | `ent_coef=0.03` | 4 |" in table and "| 4 / 4 |" in table
