@@ -100,7 +100,10 @@ TASKS: dict[str, Task] = {
 #: Short names of the tasks for the table.
 TASK_NAMES = {IMAZE: "I-Maze 9x9", GOAL_SEARCH: "Goal-Search 7"}
 #: Env steps per run. I-Maze: the LSTM seeds of the first round that solved it passed 95% by 250k-300k;
-#: Goal-Search 7: its LSTM reached 64% on test mazes at 1.5M (none of its curves were recorded).
+#: Goal-Search 7: its LSTM reached 64% on test mazes at 1.5M (none of its curves were recorded). Measured
+#: here (default setting, 16,384 steps, one torch thread, setup included): I-Maze 6.5 CPU seconds (about
+#: 2,500 steps per CPU second), Goal-Search 4.8 (about 3,400); so a run takes 2 (I-Maze) or 4 (Goal-Search)
+#: minutes of one core, and the default grid of 88 cells about 4 hours of one core.
 BUDGETS = {IMAZE: 300_000, GOAL_SEARCH: 750_000}
 QUICK_BUDGETS = {IMAZE: 4_096, GOAL_SEARCH: 4_096}
 QUICK_WINDOW = 1_024
