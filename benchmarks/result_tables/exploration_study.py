@@ -87,6 +87,23 @@ def chosen_setting(results: list[SettingResult], default: str = "default", min_s
     return best.name, f"{why}; {len(judged)} of {len(results)} settings judged (>= {min_seeds} seeds)"
 
 
+#: The points of the budget at which the table shows the mean learning curve.
+CURVE_POINTS = (0.25, 0.5, 0.75)
+
+
+def curve_points(group: list[dict[str, Any]]) -> list[float]:
+    """Mean success over the seeds in the window that ends at each of :data:`CURVE_POINTS` of the run (None counts 0)."""
+    points = []
+    for share in CURVE_POINTS:
+        rates = []
+        for record in group:
+            success = record["metrics"]["success"]
+            index = max(0, min(len(success), round(len(success) * share)) - 1)
+            rates.append((success[index] or 0.0) if success else 0.0)
+        points.append(float(np.mean(rates)))
+    return points
+
+
 def _changes(setting: str) -> str:
     changes = SETTINGS.get(setting)
     if changes is None:
@@ -118,6 +135,7 @@ def _setting_row(
         f"{mean:.3f} [{low:.3f}, {high:.3f}]",
         f"{iqm:.3f} [{iqm_low:.3f}, {iqm_high:.3f}]",
         ", ".join(f"{value:.2f}" for value in finals),
+        " / ".join(f"{value:.2f}" for value in curve_points(group)),
         f"{solved} / {len(group)}",
         f"{bound}{steps:,.0f} [{steps_low:,.0f}, {steps_high:,.0f}]",
         f"{fps:,.0f}",
@@ -150,11 +168,12 @@ def _task_section(label: str, env_id: str, by_setting: dict[str, list[dict[str, 
         rows.append(row)
         results.append(result)
     name, why = chosen_setting(results)
-    header = ["setting", "changes", "seeds", "final success", "IQM", "per seed", f"seeds reaching {threshold:.0%}"]
+    header = ["setting", "changes", "seeds", "final success", "IQM", "per seed", "mean at 25 / 50 / 75% of the run"]
+    header += [f"seeds reaching {threshold:.0%}"]
     header += [f"steps to {threshold:.0%}", "fps (shared CPU)"]
     title = TASK_NAMES.get(env_id, env_id)
     lines = [f"### {title} (`{env_id}`), LSTM, {budget} env steps per run", ""]
-    lines += [*markdown_table(header, rows, "llrrrlrrr"), ""]
+    lines += [*markdown_table(header, rows, "llrrrlrrrr"), ""]
     chosen = f"**{name}**" if name is not None else "none yet"
     lines += [f"Chosen setting for {title}: {chosen} ({why}).", ""]
     return lines
@@ -204,7 +223,8 @@ def build_exploration_study(raw: Path, out: Path) -> list[Path]:
         f"that ended in each window of env steps; final success: the mean of the last {FINAL_SHARE:.0%} of the "
         f"windows; steps to the threshold ({', '.join(f'{TASK_NAMES[e]} {t:.0%}' for e, t in THRESHOLDS.items())}): the "
         "end of the first window at or above it, a seed that never reaches it counting its budget (a lower bound, "
-        f"marked >=). Means and IQMs (rliable) over seeds with 95% bootstrap intervals ({bootstrap_text()}).",
+        f"marked >=); the mean over seeds of the window ending at 25, 50 and 75% of the run shows where learning "
+        f"stalls. Means and IQMs (rliable) over seeds with 95% bootstrap intervals ({bootstrap_text()}).",
         f"- **Rule for the chosen setting**: among the settings with at least {MIN_SEEDS} seeds, the highest lower "
         "95% bound of the mean final success; a setting replaces the default only with a lower bound above the "
         "default's (a tie keeps the default), and between other settings a tie goes to the higher mean.",
