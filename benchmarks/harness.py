@@ -6,7 +6,8 @@ module-level function that trains one cell and returns its metrics. :func:`run_g
 * skips every cell whose record (same cell, same config) is already in the table's raw folder, so
   a killed run loses only the cells in flight and a rerun finishes the rest;
 * runs the other cells in ``workers`` processes (one torch thread each: two workers use both
-  cores of the reference machine);
+  cores of the reference machine), or as Ray tasks (``ray=True``: on this machine, or on the
+  cluster at ``ray_address``, so that a table's seeds run across machines);
 * appends one JSON line per finished cell, in the order cells finish, stamped with versions,
   machine and commit (:mod:`common`).
 """
@@ -16,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import multiprocessing
+import os
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
@@ -126,6 +128,35 @@ def _timed(train: Callable[[Cell, dict[str, Any]], dict[str, Any]], cell: Cell, 
     return {"metrics": metrics, "wall_seconds": time.perf_counter() - start}
 
 
+def add_ray_arguments(parser: Any) -> None:
+    """The ``--ray`` and ``--ray-address`` flags of a table script (pass them on to :func:`run_grid`)."""
+    parser.add_argument(
+        "--ray", action="store_true", help="run the cells as Ray tasks (Ray on this machine unless --ray-address)"
+    )
+    parser.add_argument("--ray-address", default=None, help="the Ray cluster to run the cells on (implies --ray)")
+
+
+def _run_on_ray(
+    pending: Sequence[Cell], train: Callable[..., dict[str, Any]], config: dict[str, Any], workers: int, address: str | None
+) -> Any:
+    """Yield ``(cell, result)`` as the Ray tasks of the cells finish (one CPU each)."""
+    import sys
+
+    import ray
+
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False, **({} if address else {"num_cpus": workers}))
+    # The table scripts are not a package: their folder (and the train function's) goes on the workers' path.
+    folders = {str(Path(__file__).resolve().parent), str(Path(sys.modules[train.__module__].__file__ or ".").resolve().parent)}
+    remote = ray.remote(num_cpus=1, max_retries=0)(_timed).options(
+        runtime_env={"env_vars": {"PYTHONPATH": os.pathsep.join(sorted(folders))}}
+    )
+    futures = {remote.remote(train, cell, config): cell for cell in pending}
+    while futures:
+        ready, _ = ray.wait(list(futures), num_returns=1)
+        yield futures.pop(ready[0]), ray.get(ready[0])
+
+
 def run_grid(
     cells: Sequence[Cell],
     train: Callable[[Cell, dict[str, Any]], dict[str, Any]],
@@ -136,6 +167,8 @@ def run_grid(
     out: Path,
     workers: int = 2,
     log: Callable[[str], None] = print,
+    ray: bool = False,
+    ray_address: str | None = None,
 ) -> Path | None:
     """Train every cell of ``cells`` that has no record yet; append one record per cell as it ends.
 
@@ -148,6 +181,9 @@ def run_grid(
     :param out: the table's raw folder; a new ``<UTC time>.jsonl`` is created when something is run.
     :param workers: processes; 1 runs the cells in this process, one after the other.
     :param log: receives one line per finished cell.
+    :param ray: run the cells as Ray tasks instead of processes (the same records); ``workers`` is
+        the CPUs of a Ray started here.
+    :param ray_address: the Ray cluster to run them on (implies ``ray``).
     :return: the new raw file, or None when every cell was done already.
     """
     if workers < 1:
@@ -165,7 +201,11 @@ def run_grid(
         return {"table": table, "kind": kind, "cell": cell_fields, "config": config, **result, **stamp, "time": utc_now()}
 
     with path.open("a", encoding="utf-8") as file:
-        if workers == 1:
+        if ray or ray_address:
+            for cell, result in _run_on_ray(pending, train, config, workers, ray_address):
+                append_record(file, record(cell, result))
+                log(f"done {cell}")
+        elif workers == 1:
             for cell in pending:
                 append_record(file, record(cell, _timed(train, cell, config)))
                 log(f"done {cell}")
