@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -18,16 +16,6 @@ ray = pytest.importorskip("ray")
 
 ACTOR = dict(lstm_hidden_size=8, enable_critic_lstm=False, shared_lstm=True, net_arch=[8])
 LEARNER = dict(lstm_hidden_size=16, enable_critic_lstm=False, shared_lstm=True, net_arch=[8])
-
-
-@pytest.fixture(scope="session")
-def local_ray() -> Iterator[None]:
-    """Ray on this machine, two CPUs, started once. Its workers run at the default niceness 15,
-    which starves them for minutes on a busy shared machine; the tests ask for 0."""
-    os.environ.setdefault("RAY_worker_niceness", "0")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    yield
-    ray.shutdown()
 
 
 class KillOnce(BaseCallback):
