@@ -162,6 +162,19 @@ def speed_verdict(epochs: dict[str, list[float]], limit: int) -> str:
     )
 
 
+def curve_area_verdict(areas: dict[str, float], epochs: int) -> str:
+    """GPPN learns faster by the area under its validation curve (its mean validation %Opt over the epochs) > VIN's.
+
+    The thresholds of Table 3.6 say nothing when neither model reaches 50% within a small budget; the
+    area still ranks the curves.
+    """
+    gppn, vin = areas["GPPN"], areas["VIN"]
+    return (
+        f"GPPN learns faster by the area under the validation curve (mean validation %Opt over the {epochs} epochs, "
+        f"each model at its best setting): GPPN {gppn:.1f} vs VIN {vin:.1f}, {held(gppn > vin)}."
+    )
+
+
 # --- reading the records ---------------------------------------------------------------------------
 
 
@@ -483,6 +496,8 @@ class Section:
         limit = self.config["epochs"] + 1
         speed = {m: self._first_epochs(self.cells[(m, bests[m])])[1] for m in MODELS}  # type: ignore[index]
         lines.append(speed_verdict(speed, limit))
+        areas = {m: float(np.mean([np.mean(_validation_curve(r)) for r in self.cells[(m, bests[m])]])) for m in MODELS}  # type: ignore[index]
+        lines.append(curve_area_verdict(areas, limit - 1))
         return lines
 
     def _first_epochs(self, runs: Runs) -> tuple[list[list[int | None]], list[float]]:

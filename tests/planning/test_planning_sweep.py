@@ -16,6 +16,7 @@ planning_sweep = load_benchmark("planning_sweep")
 regenerate = load_benchmark("regenerate")
 from result_tables.planning_sweep import (  # noqa: E402  (on sys.path once the scripts load)
     better_verdict,
+    curve_area_verdict,
     first_epochs,
     robustness_verdicts,
     speed_verdict,
@@ -113,7 +114,7 @@ def test_the_synthetic_raw_set_regenerates_byte_identically_with_every_table(tmp
     assert "| GPPN | K = 10, F = 3 | 2 | 1 / 1 | 2 / 2 | never / never | never / never | 1 / 1 / 3 / 5 |" in table
     assert "| 28x28 | GPPN | 10 | 3 | 1 | 65.0 [65.0, 65.0] | 66.0 [66.0, 66.0] | 98.3 / 98.9 |" in table
     verdicts = table.split("## Verdicts at this budget", 1)[1]
-    assert verdicts.count("**held**") == 9 and "not held" not in verdicts
+    assert verdicts.count("**held**") == 10 and "not held" not in verdicts
 
 
 def test_the_table_verdicts_turn_when_vin_is_the_better_model(tmp_path: Path) -> None:
@@ -128,7 +129,7 @@ def test_the_table_verdicts_turn_when_vin_is_the_better_model(tmp_path: Path) ->
     verdicts = table.read_text().split("## Verdicts at this budget", 1)[1]
     assert "GPPN >= VIN test %Opt, each at its best (K, F): GPPN 54.5 vs VIN 81.8, **not held**." in verdicts
     assert "GPPN lower seed variance" in verdicts and "GPPN learns faster" in verdicts
-    assert verdicts.count("**not held**") == 9 and "**held**" not in verdicts
+    assert verdicts.count("**not held**") == 10 and "**held**" not in verdicts
 
 
 def test_top_n_averages_and_first_epochs() -> None:
@@ -155,3 +156,5 @@ def test_variance_and_speed_verdicts() -> None:
     assert speed_verdict({"GPPN": [1, 1, 3, 5], "VIN": [1, 6, 11, 11]}, 11).endswith("VIN 1, 6, never, never, **held**.")
     assert "**not held** (no difference" in speed_verdict({"GPPN": [1, 11, 11, 11], "VIN": [1, 11, 11, 11]}, 11)
     assert speed_verdict({"GPPN": [1, 2, 4, 11], "VIN": [1, 3, 3, 11]}, 11).endswith("**not held**.")
+    assert curve_area_verdict({"GPPN": 40.0, "VIN": 30.0}, 10).endswith("GPPN 40.0 vs VIN 30.0, **held**.")
+    assert curve_area_verdict({"GPPN": 30.0, "VIN": 30.0}, 10).endswith("**not held**.")
