@@ -21,6 +21,7 @@ from pathlib import Path
 
 from result_tables import README_EXCERPT, README_EXCERPT_END, write_text
 from result_tables.cemrl import build_cemrl
+from result_tables.distill import build_distill
 from result_tables.env_speed import build_env_speed
 from result_tables.exploration_study import build_exploration_study
 from result_tables.gtrxl import build_gtrxl
@@ -49,6 +50,7 @@ TABLES: dict[str, Callable[[Path, Path], list[Path]]] = {
     "neural_map_speed": build_neural_map_speed,
     "neural_map_doom": build_neural_map_doom,
     "planning": build_planning,
+    "distill": build_distill,
     "planning_sweep": build_planning_sweep,
     "slam": build_slam,
     "cemrl": build_cemrl,
