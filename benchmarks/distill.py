@@ -24,6 +24,8 @@ Run (from the repository root)::
     python benchmarks/distill.py            # I-Maze 9x9, 3 seeds: about an hour on 2 cores
     python benchmarks/distill.py --quick    # a few minutes
     python benchmarks/distill.py --full     # the thesis's scale (10M steps, 9x9, 15x15, Meta-Fetch): days
+    python benchmarks/distill.py --acting 5    # acting speed of each model, 5 rounds back to back (a minute)
+    python benchmarks/distill.py --ray-address ray://head:10001   # the cells as Ray tasks on a cluster
     python benchmarks/regenerate.py --tables distill
 
 A rerun skips the cells already recorded with the same config (see :mod:`harness`).
@@ -38,7 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from common import RAW
-from harness import Cell, grid, memory_ppo, run_grid
+from harness import Cell, add_ray_arguments, grid, memory_ppo, run_grid
 
 TABLE = "distill"
 
@@ -183,6 +185,57 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+#: ``--acting``: the models whose acting speed is timed back to back in one process (the table under Fig. 7.1).
+ACTING = ("LSTM", "GTrXL", "Asymm. AC", "ALD actor")
+
+
+def time_acting(env_id: str, repetitions: int, config: dict[str, Any]) -> dict[str, Any]:
+    """Env steps per second of acting only, each model in turn, ``repetitions`` rounds, in this process.
+
+    MemoryPPO's ``collect_rollouts`` for the baselines (the GTrXL critic of Asymm. AC acts too: it
+    gives the values of GAE), ALD's actor process for ALD; one rollout of ``n_envs x n_steps`` steps each.
+    """
+    import time
+
+    import torch as th
+    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.env_util import make_vec_env
+
+    import sb3_memory.envs  # noqa: F401  (registers the ids)
+    from sb3_memory import ActorLearnerDistillation
+    from sb3_memory.distill.processes import ActorProcess
+
+    th.set_num_threads(1)
+    settings = Config(**config)
+    models: dict[str, Any] = {}
+    for name in ACTING:
+        env = make_vec_env(env_id, n_envs=settings.n_envs, seed=0, env_kwargs=ENVS[env_id])
+        if name == "ALD actor":
+            ald = ActorLearnerDistillation(
+                "MlpLstmPolicy", env, policy_kwargs=LSTM, learner_policy_kwargs=GTRXL, seed=0, device="cpu"
+            )
+            models[name] = ActorProcess(ald.policy, env, stream=0, gamma=settings.gamma)
+        else:
+            _, options = METHODS[name]
+            model = memory_ppo(options["policy"], env, settings, _resolve(options["policy_kwargs"]), 0)
+            model._setup_learn(settings.n_steps * settings.n_envs, None)
+            models[name] = model
+    rounds: list[dict[str, float]] = []
+    for _ in range(repetitions):
+        speeds = {}
+        for name, model in models.items():
+            start = time.perf_counter()
+            if name == "ALD actor":
+                model.collect(settings.n_steps, settings.seq_len)
+            else:
+                callback = CallbackList([])
+                callback.init_callback(model)
+                model.collect_rollouts(model.env, callback, model.rollout_buffer, settings.n_steps)
+            speeds[name] = settings.n_steps * settings.n_envs / (time.perf_counter() - start)
+        rounds.append(speeds)
+    return {"rounds": rounds}
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     budget = parser.add_mutually_exclusive_group()
@@ -194,7 +247,21 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--budget", type=int, default=None, help="env steps per run (default: the env's budget)")
     parser.add_argument("--workers", type=int, default=1, help="parallel processes (default 1: wall-clock is compared)")
     parser.add_argument("--out", type=Path, default=RAW / TABLE)
+    add_ray_arguments(parser)
+    parser.add_argument("--acting", type=int, default=0, metavar="N", help="instead: time acting only, N rounds of each model")
     args = parser.parse_args(argv)
+    if args.acting:
+        from common import append_record, machine, new_results_file, source, utc_now, versions
+
+        config = dataclasses.asdict(Config())
+        for env_id in args.envs:
+            metrics = time_acting(env_id, args.acting, config)
+            record = {"table": TABLE, "kind": "acting", "env_id": env_id, "config": config, "metrics": metrics}
+            with new_results_file(args.out).open("a", encoding="utf-8") as file:
+                stamp = {"versions": versions(), "machine": machine(), "source": source(), "time": utc_now()}
+                append_record(file, {**record, **stamp})
+            print(env_id, metrics)
+        return
     budgets = QUICK_BUDGETS if args.quick else FULL_BUDGETS if args.full else BUDGETS
     if args.budget is not None:
         budgets = {env: args.budget for env in ENVS}
@@ -205,7 +272,17 @@ def main(argv: Sequence[str] | None = None) -> None:
     cells = sorted(
         grid(args.envs, args.methods, args.seeds, budgets), key=lambda c: (c.env_id, c.seed, args.methods.index(c.policy))
     )
-    run_grid(cells, train_cell, table=TABLE, kind="learning", config=config, out=args.out, workers=args.workers)
+    run_grid(
+        cells,
+        train_cell,
+        table=TABLE,
+        kind="learning",
+        config=config,
+        out=args.out,
+        workers=args.workers,
+        ray=args.ray,
+        ray_address=args.ray_address,
+    )
 
 
 if __name__ == "__main__":
