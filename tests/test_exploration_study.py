@@ -80,7 +80,8 @@ def test_the_table_regenerates_byte_identically_and_picks_the_setting_that_solve
     assert "| ent_coef 0.03 | `ent_coef=0.03` | 4 |" in table and "| 4 / 4 |" in table
     assert "| default | the task's defaults | 4 | 0.500 [" in table  # bimodal: 0, 1, 0, 1
     assert "| 0.00, 1.00, 0.00, 1.00 | 0.00 / 0.25 / 0.50 |" in table  # per seed, then the mean curve
-    assert "## Another budget: windows of 1024 env steps" in table
+    assert "## Another budget (windows of 1024)" in table
+    assert "### I-Maze 9x9 (`sb3_memory/IMaze-v0`), LSTM, 300,000 env steps per run, windows of 10,000" in table
 
 
 def _results(**lows: float) -> list[SettingResult]:

@@ -160,7 +160,8 @@ def _setting_row(
 
 def _task_section(label: str, env_id: str, by_setting: dict[str, list[dict[str, Any]]], csv_rows: list[list[Any]]) -> list[str]:
     threshold = THRESHOLDS.get(env_id, 0.95)
-    budget = distinct(r["cell"]["budget"] for group in by_setting.values() for r in group)
+    budget = distinct(f"{r['cell']['budget']:,}" for group in by_setting.values() for r in group)
+    window = distinct(f"{r['config']['tasks'][env_id]['window']:,}" for group in by_setting.values() for r in group)
     rows, results = [], []
     for setting in ordered(by_setting, list(SETTINGS)):
         group = sorted(by_setting[setting], key=lambda r: r["cell"]["seed"])
@@ -172,7 +173,7 @@ def _task_section(label: str, env_id: str, by_setting: dict[str, list[dict[str, 
     header += [f"seeds reaching {threshold:.0%}"]
     header += [f"steps to {threshold:.0%}", "fps (shared CPU)"]
     title = TASK_NAMES.get(env_id, env_id)
-    lines = [f"### {title} (`{env_id}`), LSTM, {budget} env steps per run", ""]
+    lines = [f"### {title} (`{env_id}`), LSTM, {budget} env steps per run, windows of {window}", ""]
     lines += [*markdown_table(header, rows, "llrrrlrrrr"), ""]
     chosen = f"**{name}**" if name is not None else "none yet"
     lines += [f"Chosen setting for {title}: {chosen} ({why}).", ""]
@@ -239,7 +240,7 @@ def build_exploration_study(raw: Path, out: Path) -> list[Path]:
     for key in configs:
         windows = distinct(task["window"] for task in json.loads(key)["tasks"].values())
         label = "default grid" if key == default_key else f"windows of {windows}"
-        lines += [f"## {'Default grid' if key == default_key else 'Another budget'}: windows of {windows} env steps", ""]
+        lines += [f"## {'Default grid' if key == default_key else 'Another budget (windows of ' + windows + ')'}", ""]
         for env_id in ordered(by_config[key], list(TASKS)):
             lines += _task_section(label, env_id, by_config[key][env_id], csv_rows)
     header = ["grid", "env_id", "setting", "seeds", "final_success", "final_low", "final_high", "iqm", "iqm_low", "iqm_high"]
