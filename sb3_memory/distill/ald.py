@@ -17,7 +17,7 @@ import copy
 import threading
 import time
 from collections.abc import Callable
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, TypeVar, cast
 
 import gymnasium as gym
 import numpy as np
@@ -183,7 +183,7 @@ class ActorLearnerDistillation(BaseAlgorithm):
             env = make_vec_env(self.env_source, n_envs=n_envs, seed=seed, env_kwargs=self.env_kwargs)
         super().__init__(
             policy,  # type: ignore[arg-type]
-            env,
+            cast(Any, env),
             learning_rate=learning_rate,
             policy_kwargs=policy_kwargs,
             stats_window_size=stats_window_size,
@@ -241,7 +241,7 @@ class ActorLearnerDistillation(BaseAlgorithm):
         check_action_space(self.action_space)
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
-        actor_class = self._policy_class(self.policy_class, "policy")
+        actor_class = self._policy_class(cast(Any, self.policy_class), "policy")
         learner_class = self._policy_class(self.learner_policy, "learner_policy")
         distill_lr = self.distill_learning_rate
         self.policy = actor_class(self.observation_space, self.action_space, lambda _: distill_lr, **self.policy_kwargs)

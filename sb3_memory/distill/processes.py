@@ -23,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch as th
@@ -31,6 +31,7 @@ from gymnasium import spaces
 from stable_baselines3.common.distributions import Distribution
 from stable_baselines3.common.utils import obs_as_tensor
 from stable_baselines3.common.vec_env import VecEnv
+from torch.distributions import Categorical, Normal
 
 from sb3_memory.distill.losses import (
     LearnerLoss,
@@ -64,7 +65,7 @@ def policy_outputs(
         shape the actor's representation.
     """
     if value_into_memory and policy.shared_memory:
-        features = policy.extract_features(obs)
+        features = cast(th.Tensor, policy.extract_features(obs))  # one extractor: shared_memory needs it
         memory_out, new_state = policy._run_memory(policy.memory_actor, features, states.pi, episode_starts, return_state, obs)
         latent_pi, latent_vf = policy.mlp_extractor(memory_out)
         distribution = policy._get_action_dist_from_latent(latent_pi)
@@ -411,7 +412,7 @@ class Learner:
             values=values,
             value_targets=value_targets,
             entropy=entropy if entropy is not None else -distribution.log_prob(actions),
-            distill=kl_divergence(behaviour, distribution.distribution),
+            distill=kl_divergence(behaviour, cast(Categorical | Normal, distribution.distribution)),
             real=th.ones_like(values, dtype=th.bool),
             clip_range=s.clip_range,
             ent_coef=s.ent_coef,
@@ -533,7 +534,7 @@ class Distiller:
         distribution, values, _ = policy_outputs(actor, obs, states, starts, value_into_memory=True)
         teacher = torch_distribution(flat(batch.learner_parameters), actor.action_space)
         real = th.ones_like(values, dtype=th.bool)
-        policy_loss = policy_distillation(distribution.distribution, teacher, real)
+        policy_loss = policy_distillation(cast(Categorical | Normal, distribution.distribution), teacher, real)
         value_loss = value_distillation(values, flat(batch.learner_values), real)
         return s.policy_coef * policy_loss + s.value_coef * value_loss, policy_loss, value_loss
 

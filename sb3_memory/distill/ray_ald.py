@@ -61,8 +61,6 @@ if TYPE_CHECKING:
 
 #: Optimizer steps per call to a distill worker (fewer calls, and the driver stays responsive).
 DISTILL_STEPS_PER_CALL = 4
-#: Restart a killed worker and retry its call in flight, as often as it takes.
-RESTARTABLE = dict(max_restarts=-1, max_task_retries=-1)
 
 
 class _Stoppable:
@@ -81,7 +79,7 @@ def _build_policy(spec: dict[str, Any], device: str = "cpu") -> Any:
     return policy
 
 
-@ray.remote(**RESTARTABLE)
+@ray.remote(max_restarts=-1, max_task_retries=-1)
 class ActorWorker(_Stoppable):
     """An actor process: its own envs and copy of the actor policy."""
 
@@ -217,7 +215,7 @@ class ActorParameters(_Stoppable):
         }
 
 
-@ray.remote(**RESTARTABLE)
+@ray.remote(max_restarts=-1, max_task_retries=-1)
 class DistillWorker(_Stoppable):
     """A Distill process: gradients of eq. 7.3 on replayed chunks, from a copy of the actor."""
 
@@ -270,17 +268,17 @@ class RayProcesses:
         gpu = {"num_gpus": 0.5} if model.device.type == "cuda" else {}
         actor_spec, learner_spec = _spec(model, "actor"), _spec(model, "learner")
         n_chunks = max(1, model.distill_settings.batch_size // model.seq_len)
-        self.queue = TrajectoryQueue.remote()
-        self.runner = LearnerRunnerWorker.options(**gpu).remote(learner_spec, model.seq_len, learner_device)
-        self.learner = LearnerWorker.options(**gpu).remote(learner_spec, model.learner_settings, learner_device)
-        self.replay = ReplayWorker.remote(model.replay_size, model.seed)
-        self.store = ActorParameters.remote(actor_spec, model.distill_settings, model.actor_target_update)
+        self.queue = TrajectoryQueue.remote()  # type: ignore[attr-defined]
+        self.runner = LearnerRunnerWorker.options(**gpu).remote(learner_spec, model.seq_len, learner_device)  # type: ignore[attr-defined]
+        self.learner = LearnerWorker.options(**gpu).remote(learner_spec, model.learner_settings, learner_device)  # type: ignore[attr-defined]
+        self.replay = ReplayWorker.remote(model.replay_size, model.seed)  # type: ignore[attr-defined]
+        self.store = ActorParameters.remote(actor_spec, model.distill_settings, model.actor_target_update)  # type: ignore[attr-defined]
         self.actors = [
-            ActorWorker.remote(actor_spec, model.env_source, model.env_kwargs, model.n_envs, model.seed, stream, model.gamma)
+            ActorWorker.remote(actor_spec, model.env_source, model.env_kwargs, model.n_envs, model.seed, stream, model.gamma)  # type: ignore[attr-defined]
             for stream in range(model.n_actors)
         ]
         self.distillers = [
-            DistillWorker.remote(actor_spec, model.distill_settings, self.replay, self.store, n_chunks)
+            DistillWorker.remote(actor_spec, model.distill_settings, self.replay, self.store, n_chunks)  # type: ignore[attr-defined]
             for _ in range(model.n_distill_workers)
         ]
 
