@@ -149,7 +149,7 @@ def _table_4_2(label: str, runs: Runs, csv_rows: list[list[Any]]) -> list[str]:
         rows.append(row)
     header = ["model", "seeds", "seen % trans.", "seen % rot.", "unseen % trans.", "unseen % rot.", "thesis (same order)"]
     lines = [
-        "#### Table 4.2: first-person mazes, % drift per distance travelled",
+        "#### Table 4.2: first-person ray-cast mazes (the stand-in for Doom), % drift per distance travelled",
         "",
         *markdown_table(header, rows, "lrrrrrr"),
         "",
@@ -173,7 +173,8 @@ def _rates(runs: Runs, csv_rows: list[list[Any]], label: str) -> list[str]:
         group = [r for r in runs if r["cell"]["env_id"] == variant]
         if not group:
             continue
-        rate, _, cells = _interval([r["metrics"]["generation_steps_per_second"] for r in group])
+        (mean, low, high), cells = interval_cells([r["metrics"]["generation_steps_per_second"] for r in group])
+        rate = f"{mean:,.0f} [{low:,.0f}, {high:,.0f}]"
         csv_rows.append([label, variant, "", "", len(group), "generation_steps_per_second", *cells, ""])
         stages: dict[str, list[float]] = defaultdict(list)
         for record in group:
