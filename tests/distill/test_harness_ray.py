@@ -16,8 +16,8 @@ from harness_cells import double_seed
 
 pytest.importorskip("ray")
 harness = load_benchmark("harness")
-#: What differs between two runs of the same cell, whoever runs it.
-RUN_FIELDS = {"time", "wall_seconds"}
+#: What differs between two runs of the same cell, whoever runs it (the commit moves when someone commits meanwhile).
+RUN_FIELDS = {"time", "wall_seconds", "source"}
 
 
 def _records(folder: Path) -> list[dict[str, Any]]:

@@ -38,6 +38,9 @@ class KillOnce(BaseCallback):
         return True
 
 
+# Slow on the shared machine: eight Ray worker processes (and two restarts) each import torch; it
+# took 287 s at a load average of 12 on 2 cores (`make test-slow`).
+@pytest.mark.slow
 def test_pipeline_survives_a_killed_actor_and_distill_worker(local_ray: Any, tmp_path: Path) -> None:
     model = ActorLearnerDistillation(
         "MlpLstmPolicy",
