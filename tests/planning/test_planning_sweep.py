@@ -71,7 +71,7 @@ def _record(kind: str, model: str, seed: int, setting: tuple[int, int, int], tes
     for epoch in validation:
         epoch["validation_percent_success"] = epoch["validation_percent_optimal"]
     metrics = {
-        "test": {"percent_optimal": test, "percent_success": test + 1, "loss": 0.5},
+        "test": {"percent_optimal": test, "percent_success": test, "loss": 0.5},  # equal: half the bootstrap intervals
         "best_epoch": max(range(len(curve)), key=curve.__getitem__) + 1,
         "validation": validation,
         "epoch_seconds": 1.0,
@@ -112,7 +112,7 @@ def test_the_synthetic_raw_set_regenerates_byte_identically_with_every_table(tmp
     # Table 3.6 at each best setting (by mean validation %Opt): per-seed first epochs, the thesis beside.
     assert "| VIN | K = 10, F = 3 | 2 | 2 / 2 | never / never | never / never | never / never | 1 / 6 / 17 / never |" in table
     assert "| GPPN | K = 10, F = 3 | 2 | 1 / 1 | 2 / 2 | never / never | never / never | 1 / 1 / 3 / 5 |" in table
-    assert "| 28x28 | GPPN | 10 | 3 | 1 | 65.0 [65.0, 65.0] | 66.0 [66.0, 66.0] | 98.3 / 98.9 |" in table
+    assert "| 28x28 | GPPN | 10 | 3 | 1 | 65.0 [65.0, 65.0] | 65.0 [65.0, 65.0] | 98.3 / 98.9 |" in table
     verdicts = table.split("## Verdicts at this budget", 1)[1]
     assert verdicts.count("**held**") == 10 and "not held" not in verdicts
 
