@@ -70,7 +70,8 @@ class CEMRL(BaseAlgorithm):
     :param divergence: ``"js"`` (Jensen-Shannon) or ``"kl"`` (symmetric KL).
     :param divergence_coef: weight of the divergence loss (0 disables it).
     :param max_steps: cap on the steps of one sub-episode.
-    :param policy_kwargs: for the policy (``hidden_size``, ``meta_hidden_size``, ``exploit_hidden_size``).
+    :param policy_kwargs: for the policy (``hidden_size``, ``meta_hidden_size``, ``exploit_hidden_size``,
+        ``exploit_pi_gain``).
     :param env_kwargs: for ``env.make_env`` (``n_doors=10``, ...).
     :param stats_window_size: meta-episodes in the logged running means.
     :param tensorboard_log: tensorboard folder, or None.

@@ -98,6 +98,12 @@ class CEMRLPolicy(nn.Module):
     :param hidden_size: units of a Rollout-LSTM (MetaLSTM) or of the central LSTM (CentralLSTM).
     :param meta_hidden_size: units of the Meta-LSTM (MetaLSTM only).
     :param exploit_hidden_size: units of the exploit LSTM.
+    :param exploit_pi_gain: orthogonal gain of the exploit policy head (0.01 as SB3's heads). The
+        exploit sub-episode learns what the explore phase found only through ``r(h^m_T)``, whose
+        differences between tasks are small at initialisation (about 1e-3 on 3-Monty-Hall); at 0.01
+        they reach the logits at about 1e-6 and learning waits on a long plateau, during which the
+        uninformed exploit policy drifts to the NOOP. Gain 1 shortens the plateau (measured with a
+        scripted explore phase, ``tests/cemrl/test_exploit_learning.py``).
     """
 
     def __init__(
@@ -109,10 +115,13 @@ class CEMRLPolicy(nn.Module):
         hidden_size: int = 64,
         meta_hidden_size: int = 128,
         exploit_hidden_size: int = 64,
+        exploit_pi_gain: float = 0.01,
     ) -> None:
         super().__init__()
         if memory not in COMMUNICATION_MEMORIES:
             raise ValueError(f"memory must be one of {sorted(COMMUNICATION_MEMORIES)}, got {memory!r}")
+        if not np.isfinite(exploit_pi_gain) or exploit_pi_gain <= 0:
+            raise ValueError(f"exploit_pi_gain must be a finite number > 0, got {exploit_pi_gain!r}")
         self.observation_space = observation_space
         self.action_space = action_space
         self.actions = FactoredCategorical(action_space)
@@ -135,7 +144,7 @@ class CEMRLPolicy(nn.Module):
         self.exploit_init = nn.Linear(self.memory.meta_dim, 2 * exploit_hidden_size)  # r(h^m_T)
         self.exploit_pi = nn.Linear(exploit_hidden_size, n_logits)
         self.exploit_vf = nn.Linear(exploit_hidden_size, 1)
-        nn.init.orthogonal_(self.exploit_pi.weight, gain=0.01)
+        nn.init.orthogonal_(self.exploit_pi.weight, gain=exploit_pi_gain)
         nn.init.zeros_(self.exploit_pi.bias)
 
     def explore_initial_state(self, batch_size: int, device: th.device | str = "cpu") -> State:

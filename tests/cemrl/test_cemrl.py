@@ -173,6 +173,7 @@ def test_callbacks_logger_and_progress_bar() -> None:
         ({"n_envs": 0}, "n_envs must be an integer"),
         ({"ent_coef": -0.1}, "ent_coef must be"),
         ({"gamma": 1.5}, "gamma must be"),
+        ({"policy_kwargs": {"exploit_pi_gain": 0.0}}, "exploit_pi_gain must be"),
     ],
 )
 def test_bad_options_raise_value_errors(kwargs: dict[str, object], match: str) -> None:
