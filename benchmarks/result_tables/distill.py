@@ -195,7 +195,7 @@ def _verdicts(by_method: dict[str, Runs], values: dict[str, dict[str, float]]) -
 def _acting_section(records: Runs, csv_rows: list[list[Any]]) -> list[str]:
     """Acting speed per model, timed back to back in one process, and its ratio to the LSTM's within each round."""
     lines = [
-        "## Acting speed, models timed back to back (the table under Fig. 7.1)",
+        "### Acting speed, models timed back to back (the table under Fig. 7.1)",
         "",
         "Env steps per second of acting only, one rollout of `n_envs x n_steps` steps per model per round, the models "
         "in turn in one process (`python benchmarks/distill.py --acting N`); ratios to the LSTM within each round.",
@@ -220,7 +220,7 @@ def _acting_section(records: Runs, csv_rows: list[list[Any]]) -> list[str]:
             csv_rows.append(
                 [record["env_id"], "acting", name, len(rounds), *speed_cells, *ratio_cells, "", "", "", "", "", "", ""]
             )
-        lines += [f"### `{record['env_id']}`", ""]
+        lines += [f"#### `{record['env_id']}`", ""]
         lines += markdown_table(["model", "rounds", "acting steps/s", "/ LSTM", "thesis"], rows, "lrrrl")
         ald = float(np.mean([r["ALD actor"] / r["LSTM"] for r in rounds]))
         met = "**met**" if ald >= 1 / ACTOR_SPEED_FACTOR else "**NOT MET**"
