@@ -48,7 +48,7 @@ from pathlib import Path
 from typing import Any
 
 from common import RAW
-from harness import Cell, memory_ppo, run_grid
+from harness import Cell, memory_ppo, run_grid, success_curve
 
 TABLE = "exploration_study"
 KIND = "exploration"
@@ -142,9 +142,8 @@ def resolve(task: dict[str, Any], setting: str) -> dict[str, Any]:
     return resolved
 
 
-def _callbacks() -> tuple[type, type]:
-    """The two callbacks, defined on first use so that importing the script needs no SB3."""
-    import numpy as np
+def _entropy_schedule() -> type:
+    """The entropy-schedule callback, defined on first use so that importing the script needs no SB3."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class LinearEntropySchedule(BaseCallback):
@@ -165,29 +164,7 @@ def _callbacks() -> tuple[type, type]:
             fraction = min(1.0, self.num_timesteps / self.total_timesteps)
             self.model.ent_coef = self.start + (self.end - self.start) * fraction  # type: ignore[attr-defined]
 
-    class SuccessCurve(BaseCallback):
-        """Success rate of the training episodes that end in each window of ``window`` env steps."""
-
-        def __init__(self, window: int) -> None:
-            super().__init__()
-            self.window = window
-            self.window_end: list[int] = []
-            self.success: list[float | None] = []
-            self.episodes: list[int] = []
-            self._current: list[float] = []
-
-        def _on_step(self) -> bool:
-            for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
-                if done:
-                    self._current.append(float(info["success"]))
-            if self.num_timesteps >= (len(self.window_end) + 1) * self.window:
-                self.window_end.append(self.num_timesteps)
-                self.success.append(float(np.mean(self._current)) if self._current else None)
-                self.episodes.append(len(self._current))
-                self._current = []
-            return True
-
-    return LinearEntropySchedule, SuccessCurve
+    return LinearEntropySchedule
 
 
 def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
@@ -215,7 +192,7 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
         env = VecNormalize(
             env, norm_obs=settings["norm_obs"], norm_reward=settings["norm_reward"], norm_obs_keys=keys, gamma=settings["gamma"]
         )
-    linear_entropy, success_curve = _callbacks()
+    linear_entropy = _entropy_schedule()
     curve = success_curve(settings["window"])
     callbacks = [curve]
     if settings["ent_coef_final"] is not None:

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from common import RAW
-from harness import Cell, grid, memory_ppo, run_grid
+from harness import Cell, grid, memory_ppo, run_grid, success_curve
 
 TABLE = "gtrxl_sample_efficiency"
 
@@ -82,8 +82,6 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
     """
     import time
 
-    import numpy as np
-    from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
 
     import sb3_memory.envs  # noqa: F401  (registers the ids)
@@ -92,29 +90,8 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
     policy, policy_kwargs = POLICIES[cell.policy]
     env = make_vec_env(cell.env_id, n_envs=settings.n_envs, seed=cell.seed, env_kwargs=ENVS[cell.env_id])
 
-    class SuccessCurve(BaseCallback):
-        """Success of the episodes that end in each window of env steps."""
-
-        def __init__(self) -> None:
-            super().__init__()
-            self.window_end: list[int] = []
-            self.success: list[float | None] = []
-            self.episodes: list[int] = []
-            self._current: list[float] = []
-
-        def _on_step(self) -> bool:
-            for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
-                if done:
-                    self._current.append(float(info["success"]))
-            if self.num_timesteps >= (len(self.window_end) + 1) * settings.window:
-                self.window_end.append(self.num_timesteps)
-                self.success.append(float(np.mean(self._current)) if self._current else None)
-                self.episodes.append(len(self._current))
-                self._current = []
-            return True
-
     model = memory_ppo(policy, env, settings, policy_kwargs, cell.seed)
-    curve = SuccessCurve()
+    curve = success_curve(settings.window)
     start = time.perf_counter()
     model.learn(cell.budget, callback=curve)
     seconds = time.perf_counter() - start

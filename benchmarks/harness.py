@@ -68,6 +68,40 @@ def memory_ppo(policy: str, env: Any, settings: Any, policy_kwargs: dict[str, An
     return MemoryPPO(policy, env, policy_kwargs=policy_kwargs, seed=seed, **kwargs)
 
 
+def success_curve(window: int) -> Any:
+    """A callback that records the success rate of the training episodes ending in each window of env steps.
+
+    After ``learn`` it holds ``window_end`` (env steps at each window's end), ``success`` (the rate of
+    the episodes that ended in the window, from ``info["success"]``; None if none did) and
+    ``episodes`` (their count).
+
+    :param window: env steps per window.
+    """
+    import numpy as np
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class SuccessCurve(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.window_end: list[int] = []
+            self.success: list[float | None] = []
+            self.episodes: list[int] = []
+            self._current: list[float] = []
+
+        def _on_step(self) -> bool:
+            for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
+                if done:
+                    self._current.append(float(info["success"]))
+            if self.num_timesteps >= (len(self.window_end) + 1) * window:
+                self.window_end.append(self.num_timesteps)
+                self.success.append(float(np.mean(self._current)) if self._current else None)
+                self.episodes.append(len(self._current))
+                self._current = []
+            return True
+
+    return SuccessCurve()
+
+
 def evaluate_episodes(model: Any, env: Any, episodes: int, seed: int, info_keys: Sequence[str]) -> dict[str, list[float]]:
     """Play ``episodes`` episodes of the VecEnv ``env`` with sampled actions, recording each as it ends.
 
