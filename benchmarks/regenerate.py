@@ -35,6 +35,7 @@ from result_tables.planning_sweep import build_planning_sweep
 from result_tables.ppo_throughput import build_ppo_throughput
 from result_tables.rl2_metaworld import build_rl2_metaworld
 from result_tables.slam import build_slam
+from result_tables.slam_agent import build_slam_agent
 from result_tables.training_profile import build_training_profile
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -53,6 +54,7 @@ TABLES: dict[str, Callable[[Path, Path], list[Path]]] = {
     "distill": build_distill,
     "planning_sweep": build_planning_sweep,
     "slam": build_slam,
+    "slam_agent": build_slam_agent,
     "cemrl": build_cemrl,
     "localization": build_localization,
     "training_profile": build_training_profile,
