@@ -24,6 +24,14 @@ action choice differs, so the times per 1000 episodes compare the methods on one
   (:mod:`sb3_memory.localization.views`), the likelihood from a CNN perceptual model trained
   through the filter on training mazes whose landmarks take the "seen" colours, or from the raw
   pixels; scored on the test mazes with seen and with unseen landmark colours.
+* ``AML (views, CNN) n_l=.. n_g=.. n_m=..``: AML filtering with the same CNN's likelihood maps; it
+  plans with the map design's geometry (which poses see the same depth, as in 2D), since the
+  views of poses it has not visited are what it cannot foresee exactly (:data:`VIEWS_AML`).
+* ``ANL (views, CNN)``: the Active Neural Localizer trained on the 2D mazes of the views' size
+  (the depth model's beliefs, as the ``ANL`` cells) and then run, without fine-tuning, on the
+  beliefs the CNN's likelihood maps give: its policy reads only the belief and the map design,
+  which is how the thesis transfers it between ViZDoom and Unreal (§3.4.4, domain adaptation).
+  The training runs once per seed and process and serves the landmark counts of that seed.
 
 Seed ``s`` of every method plays the test episodes whose env seeds start at ``1000 s``, so the
 methods meet the same mazes and start poses. A cell's ``budget`` is its episodes (baselines) or
@@ -43,6 +51,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -58,6 +67,12 @@ EPISODE_LENGTHS = {7: (15, 30), 15: (20, 40), 21: (30, 60)}
 AML_SETTINGS = [(n_l, n_g, n_m) for n_l in (1, 5, 10) for n_g in sorted({1, n_l}) for n_m in (5, 10)]
 #: Test episodes of one seed start at env seed ``EPISODE_SEED_STRIDE * seed``.
 EPISODE_SEED_STRIDE = 1000
+#: The AML settings run on the first-person views: those picked as AML (fast) / (slow) on the 2D 15x15
+#: mazes (the views' size), (n_l, n_g, n_m).
+VIEWS_AML = [(5, 5, 10), (5, 1, 10)]
+#: ANL training steps for the views cells (the 2D ANL's budget at 15x15).
+VIEWS_ANL_STEPS = 40_000
+QUICK_VIEWS_ANL_STEPS = 2_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,7 +162,6 @@ def _result(result: Any) -> dict[str, Any]:
 
 def run_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
     """One cell: a baseline's episodes, or an ANL training run and its scoring (module level: runs in a worker)."""
-    import time
 
     import torch as th
 
@@ -156,7 +170,7 @@ def run_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
 
     first = EPISODE_SEED_STRIDE * cell.seed
     as_tuples = {k: tuple(v) if isinstance(v, list) else v for k, v in config.items()}
-    if cell.policy.startswith("Markov (views"):
+    if "(views" in cell.policy:
         return _views_cell(cell, ViewsConfig(**as_tuples), first)
     settings = Config(**as_tuples)
     if cell.policy == "Markov":
@@ -197,36 +211,9 @@ def run_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
             "over_cap": False,
         }
     # ANL: train on the training mazes at the short length, score on the test mazes at both lengths.
-    from stable_baselines3.common.env_util import make_vec_env
-
-    from sb3_memory import MemoryPPO
-    from sb3_memory.localization.policy import ActiveNeuralLocalizationPolicy
-
     size = int(cell.env_id.removeprefix("maze"))
     short, long = EPISODE_LENGTHS[size]
-    env = make_vec_env(
-        "sb3_memory/LocalizationMaze-v0", n_envs=settings.n_train_envs, seed=cell.seed, env_kwargs=dict(maze_size=size)
-    )
-    model = MemoryPPO(
-        ActiveNeuralLocalizationPolicy,
-        env,
-        n_steps=settings.n_steps,
-        batch_size=settings.batch_size,
-        n_epochs=settings.n_epochs,
-        seq_len=short,
-        learning_rate=settings.learning_rate,
-        ent_coef=settings.ent_coef,
-        gamma=settings.gamma,
-        seed=cell.seed,
-        device=settings.device,
-        policy_kwargs=dict(
-            conv_channels=settings.conv_channels, hidden_size=settings.hidden_size, normalize_belief=settings.normalize_belief
-        ),
-    )
-    start = time.perf_counter()
-    model.learn(cell.budget)
-    train_seconds = time.perf_counter() - start
-    env.close()
+    model, train_seconds = train_anl(size, cell.seed, cell.budget, settings)
     scores = {}
     for length in (short, long):
         th.manual_seed(cell.seed)
@@ -242,29 +229,89 @@ def run_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
     return {"train_seconds": train_seconds, "train_steps": int(model.num_timesteps), "by_length": scores}
 
 
-def _views_cell(cell: Cell, settings: ViewsConfig, first: int) -> dict[str, Any]:
-    """Markov Localization from first-person views (Table 3.10 analogue): a CNN perceptual model trained on
-    seen-colour landmarks, or the raw pixels' cosine; scored with seen and unseen landmark colours."""
+def train_anl(size: int, seed: int, steps: int, settings: Config) -> tuple[Any, float]:
+    """Train the Active Neural Localizer by MemoryPPO on the 2D training mazes of ``size`` at the short
+    episode length; return the model and the training's wall seconds."""
     import time
 
-    from sb3_memory.localization.baselines import RandomActions, localize
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_memory import MemoryPPO
+    from sb3_memory.localization.policy import ActiveNeuralLocalizationPolicy
+
+    env = make_vec_env("sb3_memory/LocalizationMaze-v0", n_envs=settings.n_train_envs, seed=seed, env_kwargs=dict(maze_size=size))
+    model = MemoryPPO(
+        ActiveNeuralLocalizationPolicy,
+        env,
+        n_steps=settings.n_steps,
+        batch_size=settings.batch_size,
+        n_epochs=settings.n_epochs,
+        seq_len=EPISODE_LENGTHS[size][0],
+        learning_rate=settings.learning_rate,
+        ent_coef=settings.ent_coef,
+        gamma=settings.gamma,
+        seed=seed,
+        device=settings.device,
+        policy_kwargs=dict(
+            conv_channels=settings.conv_channels, hidden_size=settings.hidden_size, normalize_belief=settings.normalize_belief
+        ),
+    )
+    start = time.perf_counter()
+    model.learn(steps)
+    seconds = time.perf_counter() - start
+    env.close()
+    return model, seconds
+
+
+@functools.lru_cache(maxsize=1)
+def _views_anl(size: int, seed: int, steps: int) -> tuple[Any, float]:
+    """The ANL the views cells of one seed share (trained with :class:`Config`'s defaults), once per process."""
+    return train_anl(size, seed, steps, Config())
+
+
+def _views_cell(cell: Cell, settings: ViewsConfig, first: int) -> dict[str, Any]:
+    """Localization from first-person views (Table 3.10 analogue), scored with seen and unseen landmark colours.
+
+    ``Markov (views, CNN)``: random actions, a CNN perceptual model trained on seen-colour landmarks for
+    ``cell.budget`` steps; ``Markov (views, pixels)``: the raw pixels' cosine; ``AML (views, CNN) n_l=..``:
+    AML's actions; ``ANL (views, CNN)``: the 2D-trained ANL (``cell.budget`` training steps). The AML and ANL
+    cells train the CNN as the Markov cell of their seed does (``settings.train_steps``, the same seed).
+    """
+    import time
+
+    import torch as th
+
+    from sb3_memory.localization.active_markov import ActiveMarkovSettings
+    from sb3_memory.localization.baselines import ActiveMarkovActions, PolicyActions, RandomActions, localize
     from sb3_memory.localization.perception import landmark_colours
     from sb3_memory.localization.views import ViewPerception, pixel_likelihood, train_view_likelihood
 
     landmarks = int(cell.env_id.split("landmarks")[1])
+    method = cell.policy.split()[0]
+    anl_seconds = None
+    if method == "ANL":
+        anl, anl_seconds = _views_anl(settings.size, cell.seed, cell.budget)
+        choose: Any = PolicyActions(anl.policy)
+    elif method == "AML":
+        n_l, n_g, n_m = (int(part.split("=")[1]) for part in cell.policy.split()[3:])
+        choose = ActiveMarkovActions(ActiveMarkovSettings(n_l, n_g, n_m))
+    else:
+        choose = RandomActions()
     start = time.perf_counter()
     if "CNN" in cell.policy:
-        model = train_view_likelihood(settings.size, landmarks, steps=cell.budget, seed=cell.seed)
+        steps = cell.budget if method == "Markov" else settings.train_steps
+        model = train_view_likelihood(settings.size, landmarks, steps=steps, seed=cell.seed)
     else:
         model = pixel_likelihood()
     train_seconds = time.perf_counter() - start
     scores = {}
     for colours in ("seen", "unseen"):
+        th.manual_seed(cell.seed)  # the ANL samples its actions
         perception = ViewPerception(model, landmarks, landmark_colours(20, seen=colours == "seen"), seed=first)
         length = EPISODE_LENGTHS[settings.size][0] if settings.size in EPISODE_LENGTHS else 20
         result = localize(
             settings.size,
-            RandomActions(),
+            choose,
             episode_length=length,
             n_episodes=settings.episodes,
             n_envs=settings.n_envs,
@@ -272,14 +319,20 @@ def _views_cell(cell: Cell, settings: ViewsConfig, first: int) -> dict[str, Any]
             perception=perception,
         )
         scores[colours] = _result(result)
-    return {"train_seconds": train_seconds, "by_colours": scores}
+    found = {"train_seconds": train_seconds, "by_colours": scores}
+    return found if anl_seconds is None else {**found, "anl_train_seconds": anl_seconds}
 
 
 def cells(
-    config: Config, aml_settings: Sequence[tuple[int, int, int]], views_config: ViewsConfig
+    config: Config,
+    aml_settings: Sequence[tuple[int, int, int]],
+    views_config: ViewsConfig,
+    views_aml: Sequence[tuple[int, int, int]] = VIEWS_AML,
+    views_anl_steps: int = VIEWS_ANL_STEPS,
 ) -> list[tuple[str, list[Cell]]]:
     """The grid as ``(record kind, cells)`` groups in the order they run: Markov, the AML settings of small
-    look-ahead, ANL, the first-person views, then the AML settings of look-ahead 10 (the costly ones last)."""
+    look-ahead, ANL, the first-person views (Markov, AML, ANL), then the AML settings of look-ahead 10
+    (the costly ones last)."""
     markov, cheap, costly, anl = [], [], [], []
     for size, steps in zip(config.sizes, config.anl_steps, strict=True):
         for length in EPISODE_LENGTHS[size]:
@@ -303,6 +356,18 @@ def cells(
         for model, seeds in (("CNN", views_config.seeds), ("pixels", views_config.seeds[:1]))
         for seed in seeds
     ]
+    views += [
+        Cell(f"maze{views_config.size}-landmarks{k}", f"AML (views, CNN) n_l={n_l} n_g={n_g} n_m={n_m}", seed, 0)
+        for n_l, n_g, n_m in views_aml
+        for k in views_config.landmarks
+        for seed in views_config.seeds
+    ]
+    # Seed by seed, so that the landmark counts of a seed share one ANL training (:func:`_views_anl`).
+    views += [
+        Cell(f"maze{views_config.size}-landmarks{k}", "ANL (views, CNN)", seed, views_anl_steps)
+        for seed in views_config.seeds
+        for k in views_config.landmarks
+    ]
     return [("markov", markov), ("aml", cheap), ("anl", anl), ("views", views), ("aml", costly)]
 
 
@@ -320,7 +385,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     record = json.loads(json.dumps(dataclasses.asdict(config)))
     views_config = ViewsConfig(**QUICK_VIEWS) if args.quick else ViewsConfig()
     views_record = json.loads(json.dumps(dataclasses.asdict(views_config)))
-    for kind, group in cells(config, QUICK_AML if args.quick else AML_SETTINGS, views_config):
+    views_aml = QUICK_AML[1:] if args.quick else VIEWS_AML
+    views_anl_steps = QUICK_VIEWS_ANL_STEPS if args.quick else VIEWS_ANL_STEPS
+    for kind, group in cells(config, QUICK_AML if args.quick else AML_SETTINGS, views_config, views_aml, views_anl_steps):
         chosen = [c for c in group if ("Views" if kind == "views" else c.policy.split()[0]) in args.methods]
         if kind == "aml" and chosen and "n_l=10" in chosen[0].policy:
             _run_costly(chosen, record, args.out)

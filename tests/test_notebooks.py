@@ -125,11 +125,33 @@ def check_neural_map_context(text: str, full: bool) -> None:
         assert float(success) >= 0.9, success
 
 
+def check_belief_propagation(text: str, full: bool) -> None:
+    steps, episodes = (80_000, 300) if full else (1_024, 20)
+    assert f"budget {'full' if full else 'small'!r}: {steps} training steps, {episodes} test episodes" in text
+    assert len(numbers(rf"^{steps} steps in {NUMBER} s$", text)) == 1
+    ((anl,),) = numbers(rf"^Active Neural Localization: accuracy {NUMBER} over {episodes} test episodes$", text)
+    ((markov,),) = numbers(rf"^Markov Localization \(random actions\): accuracy {NUMBER} over {episodes} test episodes$", text)
+    rows = numbers(
+        rf"^t = +(\d+) after .{{10}} depth \d: poses above 0.001 before +(\d+), after +(\d+); belief at the true pose {NUMBER}$",
+        text,
+    )
+    assert [int(t) for t, *_ in rows] == list(range(16))  # the 15 steps of a 7x7 episode and its start
+    for _, before, after, truth in rows:
+        # A correction never adds a candidate pose, and the true pose always sees what it observes.
+        assert int(after) <= int(before) and 0.0 < float(truth) <= 1.0
+    assert len(numbers(r"^final guess \(\d, \d, \d\), true pose \(\d, \d, \d\)$", text)) == 1
+    ((left,),) = numbers(r"^poses left at the end: (\d+)", text)
+    assert int(left) == int(rows[-1][2])
+    if full:  # the trained localizer's actions localize better than random ones (thesis Table 3.9)
+        assert float(anl) > float(markov) + 0.1, (anl, markov)
+
+
 #: Per notebook: what it must print, and its figures (at either budget).
 CHECKS: dict[str, tuple[Callable[[str, bool], None], int]] = {
     "quickstart": (check_quickstart, 2),
     "gtrxl_attention": (check_gtrxl_attention, 2),
     "neural_map_context": (check_neural_map_context, 2),
+    "belief_propagation": (check_belief_propagation, 1),
 }
 
 

@@ -206,8 +206,19 @@ def build_localization(raw: Path, out: Path) -> list[Path]:
     return write_table(out, TABLE, lines, CSV_HEADER, csv_rows)
 
 
+def _views_method(policy: str) -> tuple[str, str, str]:
+    """``"AML (views, CNN) n_l=5 n_g=1 n_m=10"`` -> ``("AML", "CNN", "n_l=5 n_g=1 n_m=10")``."""
+    method, rest = policy.split(" (views, ")
+    perception, _, setting = rest.partition(")")
+    return method, perception, setting.strip()
+
+
+#: The row order of the views table within a landmark count.
+_VIEWS_ORDER = {"Markov": 0, "AML": 1, "ANL": 2}
+
+
 def _views_section(raw: Path, csv_rows: list[list[Any]]) -> list[str]:
-    """The Table 3.10 analogue: Markov Localization from first-person views by landmarks and colours."""
+    """The Table 3.10 analogue: Markov, AML and ANL from first-person views, by landmarks and colours."""
     records = [record for _, record in load_records(raw / TABLE) if record["kind"] == "views"]
     if not records:
         return []
@@ -215,28 +226,45 @@ def _views_section(raw: Path, csv_rows: list[list[Any]]) -> list[str]:
     records = [r for r in records if r["config"] == config]
     by_cell: dict[tuple[int, str, str], Scores] = defaultdict(Scores)
     trained: dict[tuple[int, str], list[float]] = defaultdict(list)
+    anl_training: list[float] = []
     for record in records:
         landmarks = int(record["cell"]["env_id"].split("landmarks")[1])
         model = record["cell"]["policy"]
         trained[(landmarks, model)].append(record["metrics"]["train_seconds"])
+        if "anl_train_seconds" in record["metrics"]:
+            anl_training.append(record["metrics"]["anl_train_seconds"])
         for colours, result in record["metrics"]["by_colours"].items():
             by_cell[(landmarks, model, colours)].add(record["cell"]["seed"], result)
+    anl_steps = sorted({r["cell"]["budget"] for r in records if r["cell"]["policy"].startswith("ANL")})
     lines = [
         "### First-person views with a learned perceptual model (a 2D analogue of thesis Table 3.10)",
         "",
-        f"Markov Localization (random actions, {config['size']}x{config['size']} test mazes, the short episode length) "
-        "from first-person views of the suite's ray caster with landmark walls in colours of their own; observations "
-        "carry a random brightness and pixel noise against the clean memory images. `CNN`: the perceptual model trained "
-        f"through the filter for {config['train_steps']} training mazes whose landmarks take the seen colours (seeds "
-        f"{config['seeds']}); `pixels`: the raw pixels' cosine (no training). {config['episodes']} episodes per cell "
-        "and seed. Thesis Table 3.10 (ViZDoom, Markov Localization with ResNet-18 features, 10 / 5 / 0 landmarks): "
-        "seen textures 0.716 / 0.657 / 0.641, unseen 0.702 / 0.669 / 0.652. Not run: AML and ANL on views.",
+        f"Localization on {config['size']}x{config['size']} test mazes (the short episode length) from first-person "
+        "views of the suite's ray caster with landmark walls in colours of their own; observations carry a random "
+        "brightness and pixel noise against the clean memory images. `CNN`: the perceptual model trained through the "
+        f"filter for {config['train_steps']} training mazes whose landmarks take the seen colours (per seed, seeds "
+        f"{config['seeds']}); `pixels`: the raw pixels' cosine (no training). Markov: random actions; AML: its actions, "
+        "filtering with the CNN's likelihood and planning with the map design's geometry (the depth each pose sees); "
+        "ANL: the Active Neural Localizer trained on the 2D mazes of this size"
+        + (f" ({', '.join(f'{s:,}' for s in anl_steps)} steps)" if anl_steps else "")
+        + " and run without fine-tuning on the views' beliefs (its policy reads only belief and map design, as the "
+        f"thesis's transfer from ViZDoom to Unreal). {config['episodes']} episodes per cell and seed. Thesis Table 3.10 "
+        "(ViZDoom, 10 / 5 / 0 landmarks, seen textures; unseen): Markov (ResNet) 0.716 / 0.657 / 0.641; 0.702 / 0.669 / "
+        "0.652, AML (fast) 0.741 / 0.701 / 0.669; 0.745 / 0.687 / 0.689, AML (slow) 0.759 / 0.749 / 0.694; 0.787 / 0.730 / "
+        "0.720, ANL 0.889 / 0.859 / 0.852; 0.858 / 0.839 / 0.871.",
         "",
     ]
-    header = ["landmarks", "perception", "seeds", "seen colours [95% CI]", "unseen colours [95% CI]", "s / 1000 ep."]
+    header = ["landmarks", "method", "perception", "setting", "seeds", "seen colours [95% CI]", "unseen colours [95% CI]"]
+    header.append("s / 1000 ep.")
     rows = []
-    for landmarks, model in sorted(trained, key=lambda key: (-key[0], key[1])):
-        row = [str(landmarks), model.removeprefix("Markov (views, ").rstrip(")"), str(len(trained[(landmarks, model)]))]
+
+    def order(key: tuple[int, str]) -> tuple[int, int, str, str]:
+        method, perception, setting = _views_method(key[1])
+        return (-key[0], _VIEWS_ORDER.get(method, 3), perception, setting)
+
+    for landmarks, model in sorted(trained, key=order):
+        method, perception, setting = _views_method(model)
+        row = [str(landmarks), method, perception, setting, str(len(trained[(landmarks, model)]))]
         for colours in ("seen", "unseen"):
             found = by_cell[(landmarks, model, colours)]
             mean, low, high = found.interval()
@@ -246,8 +274,14 @@ def _views_section(raw: Path, csv_rows: list[list[Any]]) -> list[str]:
             csv_rows.append([config["size"], f"views-{colours}", model, f"landmarks={landmarks}", *counts, *numbers, "", ""])
         row.append(f"{np.mean([by_cell[(landmarks, model, c)].time for c in ('seen', 'unseen')]):.0f}")
         rows.append(row)
+    training = [f"ANL training time (2D, mean over seeds): {np.mean(anl_training):.0f} s.", ""] if anl_training else []
+    return [*lines, *markdown_table(header, rows, "rlllrrrr"), "", *training, *_views_verdicts(by_cell)]
+
+
+def _views_verdicts(by_cell: dict[tuple[int, str, str], Scores]) -> list[str]:
+    """CNN against pixels, landmarks against none, and the thesis's claim that ANL beats every baseline on views."""
     verdicts = []
-    cnn, pixels = "Markov (views, CNN)", "Markov (views, pixels)"
+    cnn, pixels, anl = "Markov (views, CNN)", "Markov (views, pixels)", "ANL (views, CNN)"
     pairs = [(k, c) for (k, m, c) in by_cell if m == cnn and (k, pixels, c) in by_cell]
     if pairs:
         wins = sum(by_cell[(k, cnn, c)].accuracy > by_cell[(k, pixels, c)].accuracy for k, c in pairs)
@@ -265,7 +299,21 @@ def _views_section(raw: Path, csv_rows: list[list[Any]]) -> list[str]:
             f"Landmarks make localization easier (thesis §3.4.4), CNN with {most} against {fewest} landmarks: "
             f"{wins} of {len(colours)} colour settings, **{verdict}**."
         )
-    return [*lines, *markdown_table(header, rows, "rlrrrr"), "", *verdicts, ""]
+    rivals = sorted({m for (_, m, _) in by_cell if m != anl and m != pixels}, key=lambda m: _VIEWS_ORDER[m.split()[0]])
+    for rival in rivals:
+        shared = [(k, c) for (k, m, c) in by_cell if m == anl and (k, rival, c) in by_cell]
+        if not shared:
+            continue
+        wins = sum(by_cell[(k, anl, c)].accuracy > by_cell[(k, rival, c)].accuracy for k, c in shared)
+        faster = sum(by_cell[(k, anl, c)].time < by_cell[(k, rival, c)].time for k, c in shared)
+        verdict = "met" if wins == len(shared) else "NOT MET"
+        method, _, setting = _views_method(rival)
+        name = f"{method} {setting}".strip()
+        verdicts.append(
+            f"ANL (views) more accurate than {name} (thesis Table 3.10: in every setting): {wins} of {len(shared)} "
+            f"cells, **{verdict}**; faster in {faster} of {len(shared)}."
+        )
+    return [*verdicts, ""]
 
 
 def _summary(means: dict[str, dict[Column, tuple[float, float]]], columns: list[Column]) -> list[str]:

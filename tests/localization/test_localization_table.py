@@ -69,3 +69,39 @@ def test_fast_and_slow_follow_the_runtime_rules_and_verdicts_follow_the_numbers(
 def test_a_weak_localizer_is_reported_as_not_met(tmp_path: Path) -> None:
     text = build_localization(write_raw(tmp_path, anl_correct=[0, 0, 0, 1]), tmp_path)[0].read_text()
     assert "ANL accuracy above AML (fast) in every column: 0 of 2, **NOT MET**" in text
+
+
+VIEWS_CONFIG = dict(size=15, landmarks=[10, 0], seeds=[0], train_steps=150, episodes=4, n_envs=4)
+
+
+def views_record(landmarks: int, policy: str, seen: list[int], unseen: list[int], seconds: float) -> dict[str, Any]:
+    cell = dict(env_id=f"maze15-landmarks{landmarks}", policy=policy, seed=0, budget=150)
+    metrics: dict[str, Any] = {
+        "train_seconds": 20.0,
+        "by_colours": {"seen": scores(seen, seconds), "unseen": scores(unseen, seconds)},
+    }
+    if policy.startswith("ANL"):
+        metrics["anl_train_seconds"] = 500.0
+    return dict(table="localization", kind="views", cell=cell, config=VIEWS_CONFIG, metrics=metrics, **STAMP)
+
+
+def test_views_rows_and_verdicts_compare_anl_with_every_baseline(tmp_path: Path) -> None:
+    raw = write_raw(tmp_path, anl_correct=[1, 1, 1, 0])
+    aml = "AML (views, CNN) n_l=5 n_g=1 n_m=10"
+    records = []
+    for landmarks in (10, 0):
+        records += [
+            views_record(landmarks, "Markov (views, CNN)", [1, 0, 0, 0], [1, 0, 0, 0], 50.0),
+            views_record(landmarks, "Markov (views, pixels)", [0, 0, 0, 0], [0, 0, 0, 0], 200.0),
+            views_record(landmarks, aml, [1, 1, 1, 1] if landmarks else [1, 1, 0, 0], [1, 1, 0, 0], 80.0),
+            views_record(landmarks, "ANL (views, CNN)", [1, 1, 1, 0], [1, 1, 1, 0], 40.0),
+        ]
+    (raw / "localization" / "views.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
+    text = build_localization(raw, tmp_path)[0].read_text()
+    assert "| 10 | AML | CNN | n_l=5 n_g=1 n_m=10 | 1 | 1.000 [1.000, 1.000] | 0.500 [0.000, 1.000] | 80 |" in text
+    assert "| 0 | ANL | CNN |  | 1 | 0.750" in text
+    assert "ANL training time (2D, mean over seeds): 500 s." in text
+    # ANL beats Markov (CNN) in all 4 cells, AML in 3 of 4 (not at 10 landmarks, seen colours).
+    assert "ANL (views) more accurate than Markov (thesis Table 3.10: in every setting): 4 of 4 cells, **met**" in text
+    assert "more accurate than AML n_l=5 n_g=1 n_m=10 (thesis Table 3.10: in every setting): 3 of 4 cells, **NOT MET**" in text
+    assert "faster in 4 of 4" in text
