@@ -273,15 +273,23 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument(
         "--quick", action="store_true", help="4,096 steps per run, 1 seed, 32 evaluation episodes, a small estimator"
     )
-    parser.add_argument("--timesteps", type=int, default=48_000, help="env steps per run (default 48,000)")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
+    parser.add_argument("--timesteps", type=int, default=None, help="env steps per run (default 48,000; --quick 4,096)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="default 0 1 2 3 (--quick: 0)")
     parser.add_argument("--inputs", nargs="+", default=list(INPUTS), choices=list(INPUTS))
     parser.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
     parser.add_argument("--out", type=Path, default=RAW / TABLE)
+    # Smaller settings for tests; each changes the config (and so the records it belongs to).
+    for name in ("eval_episodes", "estimator_pairs", "estimator_epochs", "drift_episodes", "drift_steps"):
+        parser.add_argument("--" + name.replace("_", "-"), type=int, default=None, help=f"default {getattr(Config, name)}")
     args = parser.parse_args(argv)
     settings = Config()
     if args.quick:
         settings = dataclasses.replace(settings, eval_episodes=32, estimator_pairs=2_000, estimator_epochs=3, drift_episodes=20)
+    changes = {
+        name: getattr(args, name)
+        for name in ("eval_episodes", "estimator_pairs", "estimator_epochs", "drift_episodes", "drift_steps")
+    }
+    settings = dataclasses.replace(settings, **{name: value for name, value in changes.items() if value is not None})
     config = dataclasses.asdict(settings)
     path = estimator_path(args.out, config)
     _record_once(args.out, "estimator", config, lambda: train_estimator(settings, path))
@@ -291,8 +299,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     estimator_file = str(path.resolve().relative_to(ROOT)) if path.resolve().is_relative_to(ROOT) else str(path.resolve())
     cell_config = {**config, "estimator_file": estimator_file}
     _record_once(args.out, "drift", config, lambda: measure_drift(settings, estimator_file))
-    seeds = [0] if args.quick else args.seeds
-    cells = grid([ENV_ID], args.inputs, seeds, 4_096 if args.quick else args.timesteps)
+    seeds = args.seeds or ([0] if args.quick else [0, 1, 2, 3])
+    timesteps = args.timesteps or (4_096 if args.quick else 48_000)
+    cells = grid([ENV_ID], args.inputs, seeds, timesteps)
     cells.sort(key=lambda c: (c.seed, list(INPUTS).index(c.policy)))  # seed by seed: a partial grid has every input
     run_grid(cells, train_cell, table=TABLE, kind="agent", config=cell_config, out=args.out, workers=args.workers)
 
