@@ -21,7 +21,7 @@ actions, for the estimate and both sigmas (the agents' own episodes are short: a
 
 Run (from the repository root)::
 
-    python benchmarks/slam_agent.py            # default: 4 seeds x 4 inputs, ~40 minutes on one shared core
+    python benchmarks/slam_agent.py            # default: 6 seeds x 4 inputs, ~40 minutes on one shared core
     python benchmarks/slam_agent.py --quick    # a few minutes
     python benchmarks/regenerate.py --tables slam_agent
 
@@ -274,7 +274,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         "--quick", action="store_true", help="4,096 steps per run, 1 seed, 32 evaluation episodes, a small estimator"
     )
     parser.add_argument("--timesteps", type=int, default=None, help="env steps per run (default 48,000; --quick 4,096)")
-    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="default 0 1 2 3 (--quick: 0)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="default 0-5 (--quick: 0)")
     parser.add_argument("--inputs", nargs="+", default=list(INPUTS), choices=list(INPUTS))
     parser.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
     parser.add_argument("--out", type=Path, default=RAW / TABLE)
@@ -299,7 +299,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     estimator_file = str(path.resolve().relative_to(ROOT)) if path.resolve().is_relative_to(ROOT) else str(path.resolve())
     cell_config = {**config, "estimator_file": estimator_file}
     _record_once(args.out, "drift", config, lambda: measure_drift(settings, estimator_file))
-    seeds = args.seeds or ([0] if args.quick else [0, 1, 2, 3])
+    seeds = args.seeds or ([0] if args.quick else [0, 1, 2, 3, 4, 5])
     timesteps = args.timesteps or (4_096 if args.quick else 48_000)
     cells = grid([ENV_ID], args.inputs, seeds, timesteps)
     cells.sort(key=lambda c: (c.seed, list(INPUTS).index(c.policy)))  # seed by seed: a partial grid has every input

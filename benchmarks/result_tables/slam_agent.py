@@ -11,6 +11,7 @@ import numpy as np
 
 from result_tables import (
     README_EXCERPT,
+    README_EXCERPT_END,
     bootstrap_text,
     distinct,
     generated_line,
@@ -178,6 +179,8 @@ def build_slam_agent(raw: Path, out: Path) -> list[Path]:
         *_success_table(by_input, csv_rows),
         "",
         *_verdict(by_input),
+        README_EXCERPT_END,
+        "",
     ]
     if drift is not None:
         episodes = drift["config"]["drift_episodes"]
