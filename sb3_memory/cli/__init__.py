@@ -26,6 +26,7 @@ import math
 import sys
 import textwrap
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import stable_baselines3
@@ -34,6 +35,7 @@ import yaml
 
 from sb3_memory import __version__
 from sb3_memory.cli.bench import bench_tables, cmd_bench, cmd_regenerate, find_benchmarks, run_table, supports_full
+from sb3_memory.cli.cemrl import CEMRLScore, cmd_train_cemrl, evaluate_cemrl, evaluate_cemrl_run
 from sb3_memory.cli.common import (
     EVAL_SEED_OFFSET,
     FOREIGN_ENVS_HINT,
@@ -46,13 +48,14 @@ from sb3_memory.cli.common import (
     task_env_ids,
 )
 from sb3_memory.cli.curve import LearningCurve, binned_means, plot_curves, write_curve_csv
-from sb3_memory.cli.evaluate import Score, cmd_evaluate, evaluate_model, load_model
+from sb3_memory.cli.evaluate import Score, cmd_evaluate, evaluate_model, load_model, run_config
 from sb3_memory.cli.train import TrainSetting, cmd_train, resolve_train_setting, save_atomically
 from sb3_memory.envs import ENV_IDS
 from sb3_memory.hyperparams import HyperparameterError
 
 __all__ = [
     "EVAL_SEED_OFFSET",
+    "CEMRLScore",
     "EnvSource",
     "LearningCurve",
     "Score",
@@ -66,6 +69,9 @@ __all__ = [
     "cmd_evaluate",
     "cmd_regenerate",
     "cmd_train",
+    "cmd_train_cemrl",
+    "evaluate_cemrl",
+    "evaluate_cemrl_run",
     "evaluate_model",
     "find_benchmarks",
     "import_gym_packages",
@@ -115,6 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
         "  sb3-memory train --env sb3_memory/GoalSearch-v0 --policy NeuralMapPolicy --env-kwargs maze_sizes:[7]\n"
         "  sb3-memory train --env CartPole-v1 --policy MlpGTrXLPolicy --hparams my_gtrxl.yml\n"
         "  sb3-memory train --gym-packages my_package --env MyEnv-v0   (or --env my_package:MyEnv-v0)\n"
+        "  sb3-memory train --algo cemrl --env sb3_memory/MontyHall-v0 --env-kwargs n_doors:3 --algo-kwargs n_explore:2\n"
         + "\n"
         + textwrap.fill(
             f"envs: {', '.join(ENV_IDS)}, metaworld/<env> (Meta-World ML1), metaworld/ML10, highway-env ids "
@@ -133,7 +140,25 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--env", required=True, metavar="ID", help="env id, e.g. sb3_memory/CueRecall-v0 or module:EnvId")
     _add_env_options(train)
     train.add_argument(
-        "--policy", metavar="NAME", help="MemoryPPO policy (default: the hyperparameter file's, e.g. MlpGruPolicy)"
+        "--algo",
+        choices=("memory_ppo", "cemrl"),
+        default="memory_ppo",
+        help="memory_ppo (default: MemoryPPO, RL² with --meta-trials) or cemrl (CEMRL, thesis ch. 5, on a task family)",
+    )
+    train.add_argument(
+        "--policy",
+        metavar="NAME",
+        help="MemoryPPO policy (default: the hyperparameter file's, e.g. MlpGruPolicy); with --algo cemrl its "
+        "communication memory, MetaLSTM (default) or CentralLSTM",
+    )
+    train.add_argument(
+        "--algo-kwargs",
+        type=_env_kwarg,
+        nargs="+",
+        default=[],
+        metavar="KEY:VALUE",
+        help="CEMRL's options with --algo cemrl: n_explore:9 reward_scheme:max divergence_coef:1.0 ent_coef:0.05 "
+        "(see help(sb3_memory.CEMRL))",
     )
     train.add_argument(
         "--meta-trials",
@@ -155,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--threads", type=_positive, default=1, help="torch threads (default 1)")
     train.add_argument("--progress-bar", action=argparse.BooleanOptionalAction, default=True, help="show a progress bar")
     train.add_argument("--overwrite", action="store_true", help="write into an --out folder that already holds files")
-    train.set_defaults(handler=cmd_train)
+    train.set_defaults(handler=_cmd_train)
 
     evaluate = commands.add_parser(
         "evaluate",
@@ -176,7 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--meta-trials", type=_non_negative, metavar="K", help="trials per meta-episode (default: the run's)")
     evaluate.add_argument("--seed", type=int, help="seed of the episodes and task draws (default: those of train's score)")
     _add_device(evaluate)
-    evaluate.set_defaults(handler=cmd_evaluate)
+    evaluate.set_defaults(handler=_cmd_evaluate)
 
     bench = commands.add_parser(
         "bench",
@@ -216,6 +241,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     planning_data.set_defaults(handler=_cmd_planning_data)
     return parser
+
+
+def _cmd_train(args: argparse.Namespace, extra: list[str]) -> int:
+    """``sb3-memory train``: MemoryPPO (:func:`cmd_train`) or, with ``--algo cemrl``, CEMRL (:func:`cmd_train_cemrl`)."""
+    if args.algo == "cemrl":
+        return cmd_train_cemrl(args)
+    if args.algo_kwargs:
+        raise UsageError("--algo-kwargs are CEMRL's options: pass --algo cemrl, or MemoryPPO's settings with --hparams")
+    return cmd_train(args, extra)
+
+
+def _cmd_evaluate(args: argparse.Namespace, extra: list[str]) -> int:
+    """``sb3-memory evaluate``: a CEMRL run (its ``config.yml`` says ``algo: cemrl``) or a MemoryPPO / PPO model."""
+    config = run_config(Path(args.model))
+    if config.get("algo") == "cemrl":
+        return evaluate_cemrl_run(args, Path(args.model), config)
+    return cmd_evaluate(args, extra)
 
 
 def _cmd_planning_data(args: argparse.Namespace, extra: list[str]) -> int:

@@ -162,7 +162,7 @@ def _transposed_images(env: VecEnv) -> VecEnv:
     return env
 
 
-def _run_config(model_path: Path) -> dict[str, Any]:
+def run_config(model_path: Path) -> dict[str, Any]:
     """The ``config.yml`` that ``train`` wrote beside the model (or above its checkpoints folder); {} if none."""
     for folder in (model_path.parent, model_path.parent.parent):
         path = folder / "config.yml"
@@ -192,7 +192,7 @@ def cmd_evaluate(args: argparse.Namespace, extra: list[str]) -> int:
     """``sb3-memory evaluate``: see :func:`sb3_memory.cli.build_parser`."""
     model_path = Path(args.model)
     model = load_model(model_path, check_device(args.device))
-    config = _run_config(model_path)
+    config = run_config(model_path)
     env_id = args.env or config.get("env")
     if env_id is None:
         raise UsageError(f"no config.yml beside {model_path} says which env it was trained on: pass --env ID")
