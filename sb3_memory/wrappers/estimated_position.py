@@ -65,7 +65,7 @@ def _position_box(env: gym.Env, key: str) -> spaces.Box:
             f"EstimatedPosition needs a Dict observation with a bounded Box(2,) entry {key!r} and a "
             f"{HEADING_KEY!r} entry; got {space}. Build the env with position_signals=True."
         )
-    if HEADING_KEY not in space.spaces:  # type: ignore[union-attr]
+    if not isinstance(space, spaces.Dict) or HEADING_KEY not in space.spaces:
         raise ValueError(f"EstimatedPosition needs the {HEADING_KEY!r} entry of position_signals=True; got {space}")
     return found
 
@@ -254,7 +254,9 @@ def sensor_pairs(
     _position_box(env, POSITION_KEY)
     sensor, rng = GridSensor(jitter, heading_jitter, world), np.random.default_rng(seed)
     env.action_space.seed(seed)
-    previous, current, relative = [], [], []
+    previous: list[np.ndarray] = []
+    current: list[np.ndarray] = []
+    relative: list[np.ndarray] = []
     obs, _ = env.reset(seed=seed)
     done = True
     while len(relative) < n_pairs:
