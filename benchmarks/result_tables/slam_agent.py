@@ -29,6 +29,8 @@ TABLE = "slam_agent"
 INPUTS = ("oracle", "OdometryNoise sigma = 0.01", "OdometryNoise sigma = 0.1", "estimated")
 #: Thesis Table 2.3 (ViZDoom Indicator, maze size 4, accuracy %): another task, the nearest reference there is.
 THESIS = {"oracle": 95.8, "OdometryNoise sigma = 0.01": 92.4}
+#: A seed "solves" the maze at this success (%): the outcome is bimodal, 50% (a corner without the indicator) or ~100%.
+SOLVED = 90.0
 CSV_HEADER = ["section", "position_input", "step", "n", "mean", "low", "high"]
 
 
@@ -89,6 +91,7 @@ def _success_table(by_input: dict[str, list[dict[str, Any]]], csv_rows: list[lis
                 str(len(success)),
                 f"{mean:.1f} [{low:.1f}, {high:.1f}]",
                 " ".join(f"{value:.0f}" for value in success),
+                f"{sum(value >= SOLVED for value in success)} / {len(success)}",
                 f"{d_mean:.3f}",
                 f"{c_mean:.1f}",
                 "" if thesis is None else f"{thesis:g}",
@@ -99,11 +102,12 @@ def _success_table(by_input: dict[str, list[dict[str, Any]]], csv_rows: list[lis
         "seeds",
         "success %",
         "per seed",
+        f"seeds at >= {SOLVED:g}%",
         "position error (cells)",
         "steps in a wrong map cell %",
         "thesis Table 2.3 (Doom Indicator, size 4)",
     ]
-    return markdown_table(header, rows, "lrrlrrr")
+    return markdown_table(header, rows, "lrrlrrrr")
 
 
 def _verdict(by_input: dict[str, list[dict[str, Any]]]) -> list[str]:
