@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -212,6 +213,32 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+#: ``--race``: seeds from :data:`RACE_AFTER` on skip a setting whose final success was at most :data:`RACE_FLOOR`
+#: in every one of the first ``RACE_AFTER`` seeds of its task (the default is always run: the rule needs it).
+#: Such a setting's mean over 4 seeds is at most 0.5 with a lower bound near 0, below any setting that solves
+#: every seed, so stopping it cannot change the pick while one does; it saves a third of the grid.
+RACE_AFTER = 2
+RACE_FLOOR = 0.05
+
+
+def raced_out(records: Sequence[dict[str, Any]], task_seeds: Sequence[int] = tuple(range(RACE_AFTER))) -> set[tuple[str, str]]:
+    """``(env_id, setting)`` pairs that ``--race`` stops: final success <= :data:`RACE_FLOOR` in each of ``task_seeds``.
+
+    :param records: raw records of this grid's config (``cell`` and ``metrics["success"]``).
+    """
+    from result_tables.gtrxl_sample_efficiency import final_success
+
+    finals: dict[tuple[str, str], dict[int, float]] = {}
+    for record in records:
+        cell = record["cell"]
+        finals.setdefault((cell["env_id"], cell["policy"]), {})[cell["seed"]] = final_success(record["metrics"]["success"])
+    return {
+        key
+        for key, by_seed in finals.items()
+        if key[1] != "default" and all(seed in by_seed and by_seed[seed] <= RACE_FLOOR for seed in task_seeds)
+    }
+
+
 def cells_in_order(envs: Sequence[str], settings: Sequence[str], seeds: Sequence[int], budgets: dict[str, int]) -> list[Cell]:
     """Seed by seed, then task, then setting: a grid stopped early holds the same seeds for every setting."""
     return [Cell(env_id, setting, seed, budgets[env_id]) for seed in seeds for env_id in envs for setting in settings]
@@ -225,6 +252,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=None, help="default 0 1 2 3 (--quick: 0)")
     parser.add_argument("--envs", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
+    parser.add_argument(
+        "--race",
+        action="store_true",
+        help=f"from seed {RACE_AFTER} on, skip the settings at <= {RACE_FLOOR:.0%} final success in seeds 0-{RACE_AFTER - 1}",
+    )
     parser.add_argument("--workers", type=int, default=1, help="parallel processes (default 1: a background study)")
     parser.add_argument("--out", type=Path, default=RAW / TABLE)
     args = parser.parse_args(argv)
@@ -234,6 +266,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     budgets = QUICK_BUDGETS if args.quick else BUDGETS
     seeds = args.seeds if args.seeds is not None else [0] if args.quick else [0, 1, 2, 3]
     cells = cells_in_order(args.envs, args.settings, seeds, budgets)
+    if args.race:
+        from result_tables import load_records
+
+        config = json.loads(json.dumps({"tasks": tasks}))  # as the records hold it (lists, not tuples)
+        recorded = [r for _, r in load_records(args.out) if r.get("config") == config] if args.out.exists() else []
+        stopped = raced_out(recorded)
+        cells = [c for c in cells if c.seed < RACE_AFTER or (c.env_id, c.policy) not in stopped]
     run_grid(cells, train_cell, table=TABLE, kind=KIND, config={"tasks": tasks}, out=args.out, workers=args.workers)
 
 

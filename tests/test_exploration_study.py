@@ -143,3 +143,16 @@ def test_the_quick_grid_records_a_cell_once(tmp_path: Path) -> None:
     study.main(args)  # a rerun finds the cell done and writes nothing
     files = list(tmp_path.glob("*.jsonl"))
     assert len(files) == 1 and len(files[0].read_text().splitlines()) == 1
+
+
+def test_the_race_stops_only_settings_that_failed_every_early_seed() -> None:
+    records = [
+        _record(IMAZE, "ent_coef 0", 0, [0.0, 0.0]),
+        _record(IMAZE, "ent_coef 0", 1, [0.0, 0.04]),  # final 0.04 (the last window): at most the 5% floor
+        _record(IMAZE, "n_envs 8", 0, [0.0, 0.0]),
+        _record(IMAZE, "n_envs 8", 1, [0.5, 1.0]),  # one early seed learned: it runs on
+        _record(IMAZE, "n_steps 64", 0, [0.0, 0.0]),  # only one early seed recorded: not judged yet
+        _record(IMAZE, "default", 0, [0.0, 0.0]),
+        _record(IMAZE, "default", 1, [0.0, 0.0]),  # the rule needs the default: never stopped
+    ]
+    assert study.raced_out(records) == {(IMAZE, "ent_coef 0")}

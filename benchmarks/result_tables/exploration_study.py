@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from exploration_study import BUDGETS, SETTINGS, TASK_NAMES, TASKS, cells_in_order
+from exploration_study import BUDGETS, RACE_AFTER, RACE_FLOOR, SETTINGS, TASK_NAMES, TASKS, cells_in_order, raced_out
 
 from result_tables import (
     bootstrap_iqm,
@@ -184,6 +184,21 @@ def _default_config() -> dict[str, Any]:
     return {"tasks": {env_id: dataclasses.asdict(task) for env_id, task in TASKS.items()}}
 
 
+def _stopped_text(runs: list[dict[str, Any]]) -> str:
+    """The settings of the default grid that the race stopped, by task, as ``I-Maze 9x9: ent_coef 0, n_steps 64``."""
+    default = [r for r in runs if r["config"] == _default_config()]
+    seeds = {(r["cell"]["env_id"], r["cell"]["policy"]): set() for r in default}
+    for r in default:
+        seeds[(r["cell"]["env_id"], r["cell"]["policy"])].add(r["cell"]["seed"])
+    stopped = raced_out(default)
+    later = {env_id for (env_id, _), found in seeds.items() if max(found) >= RACE_AFTER}
+    by_task = defaultdict(list)
+    for env_id, setting in sorted(stopped, key=lambda key: list(SETTINGS).index(key[1])):
+        if env_id in later and max(seeds[(env_id, setting)]) < RACE_AFTER:
+            by_task[env_id].append(setting)
+    return "; ".join(f"{TASK_NAMES[env_id]}: {', '.join(names)}" for env_id, names in by_task.items())
+
+
 def build_exploration_study(raw: Path, out: Path) -> list[Path]:
     """``exploration_study.md`` and ``.csv`` from ``raw/exploration_study/*.jsonl``.
 
@@ -226,6 +241,11 @@ def build_exploration_study(raw: Path, out: Path) -> list[Path]:
         "end of the first window at or above it, a seed that never reaches it counting its budget (a lower bound, "
         f"marked >=); the mean over seeds of the window ending at 25, 50 and 75% of the run shows where learning "
         f"stalls. Means and IQMs (rliable) over seeds with 95% bootstrap intervals ({bootstrap_text()}).",
+        f"- **Race** (`--race`): from seed {RACE_AFTER} on, a setting whose final success was at most {RACE_FLOOR:.0%} "
+        f"in each of seeds 0-{RACE_AFTER - 1} of its task is not run further"
+        + (f" (stopped: {_stopped_text(runs)})" if _stopped_text(runs) else "")
+        + "; its mean over 4 seeds could reach at most 0.5 with a lower bound near 0, so it cannot win against a "
+        "setting that solves every seed.",
         f"- **Rule for the chosen setting**: among the settings with at least {MIN_SEEDS} seeds, the highest lower "
         "95% bound of the mean final success; a setting replaces the default only with a lower bound above the "
         "default's (a tie keeps the default), and between other settings a tie goes to the higher mean.",
