@@ -172,8 +172,14 @@ class NeuralMapMemory(Memory):
         return memory["map"], self._cells(side[POSITION_KEY])
 
     def _cells(self, position: th.Tensor) -> th.Tensor:
-        """``psi(position)``, clipped to the map: ``[..., 2]`` positions to int64 rows, columns."""
-        cells = ((position - self.position_low) / self.cells_per_map_cell).floor().long()
+        """``psi(position)``, clipped to the map: ``[..., 2]`` positions to int64 rows, columns.
+
+        A position names a grid cell, which spans ``[p - 1/2, p + 1/2)``: so a position off by less than
+        half a cell (the drift of :class:`~sb3_memory.wrappers.OdometryNoise`, an estimate) still writes in
+        the agent's cell. Flooring ``p`` itself would move any negative error, however small, to the
+        neighbouring cell: half the writes of a noisy integer position.
+        """
+        cells = ((position - self.position_low + 0.5) / self.cells_per_map_cell).floor().long()
         return th.minimum(cells.clamp(min=0), self.map_limit)
 
     # --- the protocol ---------------------------------------------------------------------------

@@ -145,6 +145,14 @@ def test_downsampling_maps_maze_cells_evenly_onto_the_map() -> None:
     assert max(rows.count(r) for r in range(8)) == 2
 
 
+def test_a_position_off_by_less_than_half_a_cell_writes_in_its_own_cell() -> None:
+    memory = NeuralMapMemory(5, observation_space=signal_space(), **SMALL)
+    true = th.tensor([[2.0, 3.0], [0.0, 0.0], [4.0, 1.0]])
+    for error in (-0.49, -0.01, 0.0, 0.01, 0.49):  # OdometryNoise's drift is small and of either sign
+        _, cells = memory._locate({"map": th.zeros(3, 4, GRID, GRID)}, {"position": true + error})
+        assert th.equal(cells, true.long()), (error, cells.tolist())
+
+
 def test_ego_map_in_the_world_frame_follows_a_step_east() -> None:
     memory = EgoNeuralMapMemory(5, observation_space=signal_space(), **SMALL)
     assert memory.map_shape == (2 * GRID - 1, 2 * GRID - 1)
