@@ -81,6 +81,10 @@ class Config:
     drift_episodes: int = 200
     drift_steps: int = 20
     device: str = "cpu"
+    # How the Neural Map maps a position to a cell: "centre" (a position names its cell's centre, since
+    # commit 91f95fa); the first runs, with psi flooring the position itself, put most noisy writes in a
+    # neighbouring cell. A new value is a new config, so the grid runs again under it.
+    position_cells: str = "centre"
 
 
 def env_kwargs(settings: Config) -> dict[str, Any]:

@@ -148,15 +148,19 @@ def _drift_table(drift: dict[str, Any], csv_rows: list[list[Any]]) -> list[str]:
 
 
 def build_slam_agent(raw: Path, out: Path) -> list[Path]:
-    """``slam_agent.md`` and ``.csv`` from ``raw/slam_agent/*.jsonl`` (the section of the most evaluated config)."""
+    """``slam_agent.md`` and ``.csv`` from ``raw/slam_agent/*.jsonl`` (the section of the most evaluated config;
+    among equals, the one recorded last)."""
     records = [record for _, record in load_table(raw, TABLE)]
     agents = [r for r in records if r["kind"] == "agent"]
     if not agents:
         raise FileNotFoundError(f"no agent runs in {raw / TABLE}")
     by_config: dict[str, dict[str, list[dict[str, Any]]]] = defaultdict(lambda: defaultdict(list))
-    for record in agents:
-        by_config[json.dumps(record["config"], sort_keys=True)][record["cell"]["policy"]].append(record)
-    config_key, by_input = max(by_config.items(), key=lambda item: json.loads(item[0])["eval_episodes"])
+    last: dict[str, int] = {}
+    for index, record in enumerate(agents):
+        key = json.dumps(record["config"], sort_keys=True)
+        by_config[key][record["cell"]["policy"]].append(record)
+        last[key] = index
+    config_key, by_input = max(by_config.items(), key=lambda item: (json.loads(item[0])["eval_episodes"], last[item[0]]))
     config = json.loads(config_key)
     shared = {k: v for k, v in config.items() if k != "estimator_file"}
     estimator = next((r for r in records if r["kind"] == "estimator" and r["config"] == shared), None)
