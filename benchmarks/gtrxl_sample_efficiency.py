@@ -86,9 +86,14 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
 
     import sb3_memory.envs  # noqa: F401  (registers the ids)
 
-    settings = Config(**config)
+    norm_obs = bool(config.get("norm_obs", False))  # only in the configs of --setting "VecNormalize obs"
+    settings = Config(**{k: v for k, v in config.items() if k != "norm_obs"})
     policy, policy_kwargs = POLICIES[cell.policy]
     env = make_vec_env(cell.env_id, n_envs=settings.n_envs, seed=cell.seed, env_kwargs=ENVS[cell.env_id])
+    if norm_obs:
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        env = VecNormalize(env, norm_obs=True, norm_reward=False, gamma=settings.gamma)
 
     model = memory_ppo(policy, env, settings, policy_kwargs, cell.seed)
     curve = success_curve(settings.window)
@@ -107,6 +112,31 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+#: Seeds of the grid under a decided setting (issue 15, item 2: at least 10 per memory).
+DECIDED_SEEDS = list(range(10))
+
+
+def decided_grid(args: argparse.Namespace, config: dict[str, Any]) -> list[Cell]:
+    """The I-Maze grid under the exploration study's ``--setting``: ``config`` updated in place, cells seed by seed.
+
+    Seed-major, so that a grid stopped early holds the same seeds for every memory. The budget is the
+    study's I-Maze budget (the setting was judged there).
+    """
+    from exploration_study import BUDGETS as STUDY_BUDGETS
+    from exploration_study import IMAZE, SETTINGS
+
+    if args.setting not in SETTINGS:
+        raise SystemExit(f"--setting must be one of the exploration study's settings {list(SETTINGS)}, got {args.setting!r}")
+    changes = dict(SETTINGS[args.setting])
+    unknown = set(changes) - set(config) - {"norm_obs"}
+    if unknown:
+        raise SystemExit(f"--setting {args.setting!r} changes {sorted(unknown)}, which this table's runs do not have")
+    config.update(changes)
+    config["seq_len"] = min(config["seq_len"], config["n_steps"])
+    seeds = args.seeds or DECIDED_SEEDS
+    return [Cell(IMAZE, policy, seed, STUDY_BUDGETS[IMAZE]) for seed in seeds for policy in args.policies]
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     budget = parser.add_mutually_exclusive_group()
@@ -116,7 +146,13 @@ def main(argv: Sequence[str] | None = None) -> None:
         action="store_true",
         help=f"the thesis's I-Maze scale: budgets {FULL_BUDGETS}, success windows of {FULL_WINDOW:,} steps (days on 2 cores)",
     )
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument(
+        "--setting",
+        default=None,
+        help="a setting of the exploration study (its table picks one per task), applied to every memory: e.g. "
+        "'n_envs 8'; with it the I-Maze grid of issue 15 runs: seeds 0-9 seed by seed, the study's I-Maze budget",
+    )
+    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="default 0 1 2 (--setting: 0-9)")
     parser.add_argument("--envs", nargs="+", default=list(ENVS), choices=list(ENVS))
     parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=list(POLICIES))
     parser.add_argument("--workers", type=int, default=2, help="parallel processes (default 2, one per core)")
@@ -124,8 +160,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     args = parser.parse_args(argv)
     budgets = QUICK_BUDGETS if args.quick else FULL_BUDGETS if args.full else BUDGETS
     config = dataclasses.asdict(Config(window=2_000) if args.quick else Config(window=FULL_WINDOW) if args.full else Config())
-    # Longest runs first, so that the two workers finish together.
-    cells = sorted(grid(args.envs, args.policies, args.seeds, budgets), key=lambda c: (-c.budget, c.policy in ("LSTM", "GRU")))
+    if args.setting is not None:
+        cells = decided_grid(args, config)
+    else:
+        # Longest runs first, so that the two workers finish together.
+        seeds = args.seeds or [0, 1, 2]
+        cells = sorted(grid(args.envs, args.policies, seeds, budgets), key=lambda c: (-c.budget, c.policy in ("LSTM", "GRU")))
     run_grid(cells, train_cell, table=TABLE, kind="learning", config=config, out=args.out, workers=args.workers)
 
 

@@ -298,3 +298,30 @@ def test_readme_table_excerpts_hold_no_top_level_heading() -> None:
     assert excerpts
     for table, body in excerpts:
         assert not re.search(r"^#{1,2} ", body, re.M), f"the {table} excerpt has a top-level heading"
+
+
+def test_gtrxl_table_adds_rliable_aggregates_from_four_seeds(tmp_path: Path) -> None:
+    """With 4 seeds per memory the I-Maze section shows the IQM and P(run above an LSTM run) per memory."""
+    lines = (GTRXL_FIXTURE / "raw" / "gtrxl_sample_efficiency" / "fixture.jsonl").read_text().splitlines()
+    records = [json.loads(line) for line in lines if '"sb3_memory/IMaze-v0"' in line]
+    final = {"LSTM": [0.0, 0.0, 1.0, 1.0], "GTrXL (GRU)": [1.0, 1.0, 1.0, 0.0]}  # seeds 0-3
+    more = []
+    for record in records:
+        policy = record["cell"]["policy"]
+        if policy not in final:
+            continue
+        for seed in range(4):
+            copy = json.loads(json.dumps(record))
+            copy["cell"]["seed"] = seed
+            copy["metrics"]["success"] = [final[policy][seed]] * len(copy["metrics"]["success"])
+            more.append(copy)
+    folder = tmp_path / "raw" / "gtrxl_sample_efficiency"
+    folder.mkdir(parents=True)
+    # One record per (memory, seed): the fixture holds each seed once per memory, so keep the first copy.
+    unique = {(r["cell"]["policy"], r["cell"]["seed"]): r for r in reversed(more)}
+    (folder / "run.jsonl").write_text("".join(json.dumps(r) + "\n" for r in unique.values()))
+    regenerate.regenerate(tmp_path / "raw", tmp_path / "out", ["gtrxl_sample_efficiency"])
+    md = (tmp_path / "out" / "gtrxl_sample_efficiency.md").read_text()
+    assert "| LSTM | 4 | 0.500 [" in md  # IQM of 0, 0, 1, 1: the middle two
+    # GTrXL runs (1, 1, 1, 0) against LSTM runs (0, 0, 1, 1): wins 8, ties 4 of 16 -> (8 + 2) / 16 = 0.625.
+    assert "| GTrXL (GRU) | 4 | 1.000 [" in md and "| 0.62 [" in md

@@ -136,6 +136,35 @@ def bootstrap_iqm(values: Sequence[float]) -> tuple[float, float, float]:
     return _stratified_bootstrap(values, "aggregate_iqm")
 
 
+def bootstrap_probability_of_improvement(x: Sequence[float], y: Sequence[float]) -> tuple[float, float, float]:
+    """``P(X > Y)`` of a run of X against a run of Y (ties count half; rliable's ``probability_of_improvement``,
+    the Mann-Whitney U over ``n_x * n_y``) and its 95% interval, resampling the runs of X and of Y.
+
+    Deterministic like :func:`bootstrap_mean`. :return: ``(probability, low, high)``.
+    """
+    first, second = (np.asarray(v, dtype=np.float64).reshape(-1, 1) for v in (x, y))
+    if first.size == 0 or second.size == 0:
+        raise ValueError("need at least one run on each side")
+    library, metrics = _rliable()
+    saved = np.random.get_state()
+    try:
+        np.random.seed(BOOTSTRAP_SEED)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)
+            points, intervals = library.get_interval_estimates(
+                {"pair": (first, second)},
+                metrics.probability_of_improvement,
+                method="percentile",
+                reps=BOOTSTRAP_RESAMPLES,
+                confidence_interval_size=BOOTSTRAP_CONFIDENCE,
+                random_state=np.random.RandomState(BOOTSTRAP_SEED),
+            )
+    finally:
+        np.random.set_state(saved)
+    low, high = np.asarray(intervals["pair"]).reshape(-1)[:2]
+    return float(np.asarray(points["pair"]).reshape(-1)[0]), float(low), float(high)
+
+
 def distinct(values: Iterable[Any]) -> str:
     """The distinct values, in first-seen order, joined for a table header."""
     seen: dict[str, None] = {}

@@ -11,7 +11,9 @@ import numpy as np
 
 from result_tables import (
     README_EXCERPT,
+    bootstrap_iqm,
     bootstrap_mean,
+    bootstrap_probability_of_improvement,
     bootstrap_text,
     budgets_line,
     distinct,
@@ -117,7 +119,8 @@ def _config_lines(config: dict[str, Any], by_env: dict[str, ByMemory]) -> list[s
     lines = [
         f"### {config['n_envs']} envs, `n_steps={config['n_steps']}`, `batch_size={config['batch_size']}`, "
         f"`seq_len={config['seq_len']}`, `n_epochs={config['n_epochs']}`, `learning_rate={config['learning_rate']}`, "
-        f"`ent_coef={config['ent_coef']}`, windows of {config['window']:,} steps",
+        f"`ent_coef={config['ent_coef']}`, windows of {config['window']:,} steps"
+        + (", VecNormalize of the observations" if config.get("norm_obs") else ""),
         "",
     ]
     options = {name: group[0]["metrics"] for by_memory in by_env.values() for name, group in by_memory.items()}
@@ -190,7 +193,37 @@ def _env_section(env_id: str, by_memory: ByMemory, csv_rows: list[list[Any]]) ->
     # The target is stated for I-Maze (the thesis's Fig. 7.1); other envs show the ratios only.
     if lstm is not None and "GTrXL (GRU)" in mean_steps and "IMaze" in env_id:
         lines += _verdict(mean_steps)
+    if "LSTM" in by_memory and min(len(group) for group in by_memory.values()) >= AGGREGATE_MIN_SEEDS:
+        lines += _aggregate(by_memory)
     return lines
+
+
+#: Seeds per memory before the rliable aggregate is shown (IQM trims a quarter at each end).
+AGGREGATE_MIN_SEEDS = 4
+
+
+def _aggregate(by_memory: ByMemory) -> list[str]:
+    """rliable's aggregates of the final success: IQM per memory, and the probability that a run of a memory
+    ends above a run of the LSTM, each with its 95% interval."""
+    finals = {name: [final_success(r["metrics"]["success"]) for r in group] for name, group in by_memory.items()}
+    rows = []
+    for name in ordered(finals, MEMORIES):
+        iqm, low, high = bootstrap_iqm(finals[name])
+        row = [name, str(len(finals[name])), f"{iqm:.3f} [{low:.3f}, {high:.3f}]"]
+        if name == "LSTM":
+            row.append("")
+        else:
+            p, p_low, p_high = bootstrap_probability_of_improvement(finals[name], finals["LSTM"])
+            row.append(f"{p:.2f} [{p_low:.2f}, {p_high:.2f}]")
+        rows.append(row)
+    header = ["memory", "seeds", "IQM of final success", "P(run above an LSTM run)"]
+    return [
+        "rliable aggregates of the final success (IQM: the mean of the middle half of the runs; probability of "
+        "improvement: ties count half; 0.5 is no difference):",
+        "",
+        *markdown_table(header, rows, "lrrr"),
+        "",
+    ]
 
 
 def build_gtrxl_sample_efficiency(raw: Path, out: Path) -> list[Path]:
