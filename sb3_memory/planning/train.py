@@ -168,14 +168,28 @@ def _resume(config: TrainConfig, path: Path, device: torch.device) -> dict[str, 
     return state
 
 
+def _planner_loss(model: torch.nn.Module, maps: torch.Tensor, goal: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    return planning_loss(model(maps, goal), actions)
+
+
 def train(
-    config: TrainConfig, progress_bar: bool = False, callback: Callable[[dict[str, Any]], None] | None = None
+    config: TrainConfig,
+    progress_bar: bool = False,
+    callback: Callable[[dict[str, Any]], None] | None = None,
+    *,
+    build: Callable[[Any, TransitionKernel], torch.nn.Module] = build_model,
+    loss_fn: Callable[[Any, torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor] = _planner_loss,
+    evaluate_fn: Callable[..., dict[str, float]] = evaluate,
 ) -> dict[str, Any]:
     """Train (or resume) a planner; see the module docstring.
 
     :param config: the run's options.
     :param progress_bar: show a tqdm bar over the steps.
     :param callback: called after every step with ``{"epoch", "step", "loss"}``.
+    :param build: ``build(config, kernel)`` makes the model (a model over other inputs than the map
+        design, e.g. :mod:`~sb3_memory.planning.first_person`, brings its own three functions).
+    :param loss_fn: ``loss_fn(model, maps [B, 1, H, W], goal maps, optimal actions)``, the step's loss.
+    :param evaluate_fn: ``evaluate_fn(model, mazes, kernel, batch_size)``, as :func:`evaluate`.
     :return: the contents of ``metrics.json``: the options, the per-epoch history, the best epoch
         with its validation scores, the test scores of the best weights, the wall time.
     """
@@ -188,7 +202,7 @@ def train(
         raise ValueError(f"{config.data} needs training and validation mazes to train on and to pick the best epoch")
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
-    model = build_model(config, kernel).to(device)
+    model = build(config, kernel).to(device)
     optimizer = torch.optim.RMSprop(model.parameters(), lr=config.lr, eps=config.eps)
     state = _resume(config, out / "checkpoint.pt", device)
     if state is None:
@@ -219,7 +233,7 @@ def train(
             while state["step"] < steps_per_epoch:
                 index = np.sort(order[state["step"] * config.batch_size :][: config.batch_size])
                 maps, goal, actions = _batch(train_mazes, index, device)
-                loss = planning_loss(model(maps, goal), actions)
+                loss = loss_fn(model, maps, goal, actions)
                 optimizer.zero_grad()
                 loss.backward()
                 if config.clip_grad:
@@ -235,9 +249,11 @@ def train(
             model.eval()
             record = {"epoch": epoch + 1, "train_loss": state["loss_sum"] / steps_per_epoch}
             if config.train_eval_mazes:
-                scored = evaluate(model, train_mazes.subset(slice(config.train_eval_mazes)), kernel, config.eval_batch_size)
+                scored = evaluate_fn(model, train_mazes.subset(slice(config.train_eval_mazes)), kernel, config.eval_batch_size)
                 record.update({f"train_{k}": v for k, v in scored.items() if k != "loss"})
-            record.update({f"validation_{k}": v for k, v in evaluate(model, validation, kernel, config.eval_batch_size).items()})
+            record.update(
+                {f"validation_{k}": v for k, v in evaluate_fn(model, validation, kernel, config.eval_batch_size).items()}
+            )
             record["elapsed"] = time.perf_counter() - started
             state["history"].append(record)
             if state["best"] is None or record["validation_percent_optimal"] > state["best"]["validation_percent_optimal"]:
@@ -254,7 +270,7 @@ def train(
         "n_train": len(train_mazes),
         "history": state["history"],
         "best": state["best"],
-        "test": evaluate(model, dataset.splits["test"], kernel, config.eval_batch_size),
+        "test": evaluate_fn(model, dataset.splits["test"], kernel, config.eval_batch_size),
         "wall_time_s": time.perf_counter() - started,
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
