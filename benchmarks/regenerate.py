@@ -31,6 +31,8 @@ from result_tables.neural_map_doom import build_neural_map_doom
 from result_tables.neural_map_goal_search import build_neural_map_goal_search
 from result_tables.neural_map_speed import build_neural_map_speed
 from result_tables.planning import build_planning
+from result_tables.planning_agent import build_planning_agent
+from result_tables.planning_first_person import build_planning_first_person
 from result_tables.planning_sweep import build_planning_sweep
 from result_tables.ppo_throughput import build_ppo_throughput
 from result_tables.rl2_metaworld import build_rl2_metaworld
@@ -53,6 +55,8 @@ TABLES: dict[str, Callable[[Path, Path], list[Path]]] = {
     "planning": build_planning,
     "distill": build_distill,
     "planning_sweep": build_planning_sweep,
+    "planning_first_person": build_planning_first_person,
+    "planning_agent": build_planning_agent,
     "slam": build_slam,
     "slam_agent": build_slam_agent,
     "cemrl": build_cemrl,
