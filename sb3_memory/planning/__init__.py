@@ -8,5 +8,9 @@
   :class:`~sb3_memory.planning.models.GPPN` over any feature map and goal map;
 - :mod:`~sb3_memory.planning.metrics`: %Opt and %Suc of a predicted policy;
 - :mod:`~sb3_memory.planning.train`: the resumable trainer
-  (``python -m sb3_memory.planning.train --help``).
+  (``python -m sb3_memory.planning.train --help``);
+- :mod:`~sb3_memory.planning.first_person`: planning from the ray-cast first-person views of every
+  pose, the maze design predicted on the way (thesis Table 3.8);
+- :mod:`~sb3_memory.planning.agent`: a GPPN head over a Neural Map inside a MemoryPPO policy
+  (``PlanningNeuralMapPolicy``, registered when the module is imported).
 """
