@@ -83,6 +83,25 @@ CSV_HEADER = ["budget", "task", "metric", "agent", "maze_size", "seeds", "mean",
 ByAgent = dict[str, list[dict[str, Any]]]
 
 
+#: When the Neural Map began to map a position to its cell's centre (commit 91f95fa, UTC). Runs with odometry
+#: noise recorded before it floored the noisy position, which put every negative drift, however small, in the
+#: neighbouring cell.
+POSITION_FIX_TIME = "2026-12-22T02:00:00Z"
+NOISY_AGENT = "Controller NMap, sigma = 0.01"
+
+
+def _position_note(runs: list[dict[str, Any]]) -> list[str]:
+    """A warning on the sigma rows while they hold runs from before :data:`POSITION_FIX_TIME`."""
+    old = [r for r in runs if r["cell"]["policy"] == NOISY_AGENT and r.get("time", "") < POSITION_FIX_TIME]
+    if not old:
+        return []
+    return [
+        f"- **The `{NOISY_AGENT}` rows hold {len(old)} run(s) from before the Neural Map mapped a position to its "
+        "cell's centre** (commit 91f95fa): the noisy positions were floored, so about half of their writes went to a "
+        "neighbouring cell, and those rows understate a Neural Map under odometry noise; rerun them to replace them."
+    ]
+
+
 def _header(runs: list[dict[str, Any]]) -> list[str]:
     return [
         "# Doom-task analogues: controller Neural Maps vs LSTM (thesis Tables 2.2 and 2.3)",
@@ -96,6 +115,7 @@ def _header(runs: list[dict[str, Any]]) -> list[str]:
         "env steps; ours: the ray-cast grid mazes of `sb3_memory.envs.doom_mazes`.",
         f"- Machine: {machine_text(runs)}; {distinct(r['workers'] for r in runs)} worker process(es) with one torch thread each.",
         f"- Versions: {versions_text(runs)}.",
+        *_position_note(runs),
         budgets_line(TABLE),
         "",
     ]
