@@ -17,7 +17,7 @@ actions, as the learning curves of Fig. 5.5).
 
 Run (from the repository root)::
 
-    python benchmarks/cemrl.py             # 10-Monty-Hall, Table 5.1's rows, 3 seeds, 300 updates each
+    python benchmarks/cemrl.py             # 10-Monty-Hall, Table 5.1's rows, 3 seeds, 2,000 updates each
     python benchmarks/cemrl.py --quick     # 3-Monty-Hall, 2 models, 1 seed, a minute
     python benchmarks/regenerate.py --tables cemrl
 
@@ -56,14 +56,23 @@ class Config:
     hidden_size: int = 64
     meta_hidden_size: int = 128
     baseline_hidden_size: int = 128
+    #: CEMRL's exploit entropy coefficient, decayed geometrically from start to end over the run
+    #: (``sb3_memory.cemrl.GeometricSchedule``: at a fixed 0.05 the exploit collapsed to the NOOP).
+    exploit_ent_start: float = 1.0
+    exploit_ent_end: float = 0.01
+    #: CEMRL's exploit policy head gain and the layer-normalised head inputs (``CEMRLPolicy``'s
+    #: ``normalize_slots`` / ``normalize_exploit``): without them the channel lost the explore rewards.
+    exploit_pi_gain: float = 1.0
+    normalize: bool = True
 
 
 QUICK = {"budget": 20_000, "seeds": [0], "models": ["ERL2", "CEMRL-max"], "config": dict(n_doors=3, n_explore=2)}
-DEFAULT = {"budget": 48_000, "seeds": [0, 1, 2], "models": list(MODELS[:4]), "config": {}}
+DEFAULT = {"budget": 320_000, "seeds": [0, 1, 2], "models": list(MODELS[:4]), "config": {}}
 
 
 def _train_cemrl(cell: Cell, settings: Config) -> dict[str, list[float]]:
     from sb3_memory import CEMRL
+    from sb3_memory.cemrl import GeometricSchedule
     from sb3_memory.envs import MontyHall
     from sb3_memory.tasks import TaskEnvTasks
 
@@ -85,12 +94,19 @@ def _train_cemrl(cell: Cell, settings: Config) -> dict[str, list[float]]:
         learning_rate=settings.learning_rate,
         gamma=settings.gamma,
         ent_coef=settings.ent_coef,
+        exploit_ent_coef=GeometricSchedule(settings.exploit_ent_start, settings.exploit_ent_end),
         vf_coef=settings.vf_coef,
         max_grad_norm=settings.max_grad_norm,
         reward_scheme=scheme,
         divergence=settings.divergence,
         divergence_coef=0.0 if cell.policy.endswith("-nodiv") else settings.divergence_coef,
-        policy_kwargs={"hidden_size": settings.hidden_size, "meta_hidden_size": settings.meta_hidden_size},
+        policy_kwargs={
+            "hidden_size": settings.hidden_size,
+            "meta_hidden_size": settings.meta_hidden_size,
+            "exploit_pi_gain": settings.exploit_pi_gain,
+            "normalize_slots": settings.normalize,
+            "normalize_exploit": settings.normalize,
+        },
         seed=cell.seed,
     )
     model.learn(cell.budget, callback=record, log_interval=None)
@@ -168,7 +184,7 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="3-Monty-Hall, 2 models, one seed, 20k steps")
-    parser.add_argument("--budget", type=int, default=None, help="env steps per run (default 48k: 300 updates)")
+    parser.add_argument("--budget", type=int, default=None, help="env steps per run (default 320k: 2,000 updates)")
     parser.add_argument("--seeds", type=int, nargs="+", default=None, help="seeds (default 0 1 2)")
     parser.add_argument("--models", nargs="+", default=None, choices=list(MODELS))
     parser.add_argument("--workers", type=int, default=1, help="parallel processes (default 1: the machine is shared)")

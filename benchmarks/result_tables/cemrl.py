@@ -100,9 +100,9 @@ def build_cemrl(raw: Path, out: Path) -> list[Path]:
         "",
         generated_line(TABLE, f"{len(runs)} run(s)"),
         "",
-        "- **Reduced setting**: a few hundred A2C updates of 16 meta-episodes each per run (the thesis trains for "
-        "12k+ updates of a batch it does not state), 3 seeds, one process on a shared 2-core machine; only the "
-        "models of Table 5.1's 10-Monty-Hall block were run by default (the ablations of Table 5.2 are "
+        "- **Reduced setting**: a few hundred to a few thousand A2C updates of 16 meta-episodes each per run "
+        "(the thesis trains for 12k+ updates of a batch it does not state), 3 seeds, one process on a shared "
+        "2-core machine; only the models of Table 5.1's 10-Monty-Hall block were run by default (the ablations of Table 5.2 are "
         "`--models CEMRL-max+stdev CEMRL-zero CEMRL-max-nodiv`).",
         "- Success: the exploit success rate of each update's batch of meta-episodes (sampled actions). Final: the "
         f"mean of the last {FINAL_SHARE:.0%} of the updates. AuC: here the mean success (%) over all updates; the "
@@ -112,6 +112,9 @@ def build_cemrl(raw: Path, out: Path) -> list[Path]:
         f"Intervals: 95% bootstrap of the mean over seeds ({bootstrap_text()}).",
         "- RL² / ERL²: MemoryPPO in its A2C setting (one epoch, one minibatch, no advantage normalisation, "
         "`gae_lambda=1`) with an LSTM shared by all trials; CEMRL: Meta-LSTM, A2C; both Adam, one step per batch.",
+        f"- What each scheme can reach (exact, over the 10 good doors, with the thesis's rewards +0.1 / -1 / NOOP 0 and "
+        f"an exploit that opens the door it knows and else the NOOP): {_optima_text()}. The thesis's 100% with 9.00 "
+        "doors visited is the nine-door configuration, which Max- and StDev-Until-Exploit do not prefer.",
         f"- Machine: {machine_text(runs)}; {distinct(r['workers'] for r in runs)} worker process(es), one torch thread.",
         f"- Versions: {versions_text(runs)}.",
         "",
@@ -124,7 +127,7 @@ def build_cemrl(raw: Path, out: Path) -> list[Path]:
         lines += [
             f"### {config['n_doors']}-Monty-Hall, K = {config['n_explore']} explore rollouts, {config['n_envs']} meta-episodes "
             f"per update, {setting['budget']:,} env steps per run; lr {config['learning_rate']}, ent_coef {config['ent_coef']}, "
-            f"divergence {config['divergence']} x {config['divergence_coef']}",
+            f"divergence {config['divergence']} x {config['divergence_coef']}; {_exploit_text(config)}",
             "",
         ]
         if first:
@@ -168,6 +171,39 @@ def build_cemrl(raw: Path, out: Path) -> list[Path]:
             lines += [f"![learning curves]({TABLE}.png)", ""]
         first = False
     return [*write_table(out, TABLE, lines, CSV_HEADER, csv_rows), out / f"{TABLE}.png"]
+
+
+def _optima_text(n_doors: int = 10, n_explore: int = 9) -> str:
+    """Per scheme, the number of distinct doors (the other rollouts on the NOOP) with the best expected shared return."""
+    parts = []
+    for scheme in ("max", "stdev", "zero"):
+        values = []
+        for opened in range(n_explore + 1):
+            total, known_share = 0.0, 0.0
+            for good in range(n_doors):
+                returns = np.array([0.1 if door == good else -1.0 for door in range(opened)] + [0.0] * (n_explore - opened))
+                known = good < opened or n_doors - opened == 1
+                term = {"max": returns.max(), "stdev": returns.std(), "zero": 0.0}[scheme]
+                total += term + (0.1 if known else 0.0)
+                known_share += known / n_doors
+            values.append((total / n_doors, opened, known_share))
+        best = max(values)
+        nine = values[n_explore]
+        parts.append(
+            f"{scheme}: best at {best[1]} doors (return {best[0]:.3f}, exploit success {100 * best[2]:.0f}%; "
+            f"{n_explore} doors: {nine[0]:.3f}, {100 * nine[2]:.0f}%)"
+        )
+    return "; ".join(parts)
+
+
+def _exploit_text(config: dict[str, Any]) -> str:
+    """The exploit settings of a config (the first configs had none: one ent_coef, head gain 0.01, no normalisation)."""
+    if "exploit_ent_start" not in config:
+        return "exploit: ent_coef as explore, head gain 0.01, no normalised head inputs"
+    return (
+        f"exploit: ent_coef {config['exploit_ent_start']:g} -> {config['exploit_ent_end']:g} (geometric), head gain "
+        f"{config['exploit_pi_gain']:g}, normalised head inputs {'on' if config['normalize'] else 'off'}"
+    )
 
 
 def _verdicts(means: dict[str, tuple[tuple[float, float, float], list[float]]]) -> list[str]:

@@ -5,7 +5,7 @@ the communication memories :class:`MetaLSTM` and :class:`CentralLSTM`, reward sh
 divergence losses.
 """
 
-from sb3_memory.cemrl.cemrl import CEMRL
+from sb3_memory.cemrl.cemrl import CEMRL, GeometricSchedule
 from sb3_memory.cemrl.central_lstm import CentralLSTM
 from sb3_memory.cemrl.divergence import derangement, jensen_shannon, symmetric_kl
 from sb3_memory.cemrl.meta_lstm import MetaLSTM
@@ -19,6 +19,7 @@ __all__ = [
     "CEMRLPolicy",
     "CentralLSTM",
     "ConcurrentMetaEpisodes",
+    "GeometricSchedule",
     "MetaLSTM",
     "Rollout",
     "derangement",

@@ -63,7 +63,11 @@ class CEMRL(BaseAlgorithm):
     :param n_envs: concurrent meta-episodes per update ``B``.
     :param learning_rate: Adam's learning rate (or schedule).
     :param gamma: discount of the exploit sub-episode's returns.
-    :param ent_coef: entropy bonus coefficient.
+    :param ent_coef: entropy bonus coefficient (of the explore policies; of the exploit policy too
+        unless ``exploit_ent_coef`` is given).
+    :param exploit_ent_coef: entropy bonus coefficient of the exploit policy, a number or a schedule
+        of the progress remaining (e.g. :class:`GeometricSchedule`); None: ``ent_coef``. The exploit
+        needs its own: see :class:`GeometricSchedule`.
     :param vf_coef: value loss coefficient.
     :param max_grad_norm: gradient clipping norm.
     :param reward_scheme: ``"max"``, ``"stdev"``, ``"max+stdev"`` or ``"zero"`` (§5.2.2).
@@ -99,6 +103,7 @@ class CEMRL(BaseAlgorithm):
         learning_rate: float | Schedule = 1e-3,
         gamma: float = 0.99,
         ent_coef: float = 0.01,
+        exploit_ent_coef: float | Schedule | None = None,
         vf_coef: float = 0.5,
         max_grad_norm: float = 0.5,
         reward_scheme: str = "max",
@@ -140,6 +145,13 @@ class CEMRL(BaseAlgorithm):
             raise ValueError("the divergence loss compares rollouts: use n_explore >= 2, or divergence_coef=0")
         self.n_explore, self.n_envs, self.max_steps = int(n_explore), int(n_envs), int(max_steps)
         self.gamma, self.ent_coef, self.vf_coef, self.max_grad_norm = gamma, ent_coef, vf_coef, max_grad_norm
+        if (
+            exploit_ent_coef is not None
+            and not callable(exploit_ent_coef)
+            and not (np.isfinite(exploit_ent_coef) and exploit_ent_coef >= 0)
+        ):
+            raise ValueError(f"exploit_ent_coef must be a finite number >= 0 or a schedule, got {exploit_ent_coef!r}")
+        self.exploit_ent_coef = exploit_ent_coef
         self.reward_scheme = check_reward_scheme(reward_scheme)
         self.divergence = check_divergence(divergence)
         self.divergence_coef = float(divergence_coef)
@@ -261,7 +273,8 @@ class CEMRL(BaseAlgorithm):
             explore_pg
             + exploit_pg
             + self.vf_coef * (explore_vf + exploit_vf)
-            - self.ent_coef * (explore_entropy + exploit_entropy)
+            - self.ent_coef * explore_entropy
+            - self.current_exploit_ent_coef() * exploit_entropy
             - self.divergence_coef * div
         )
         return {
@@ -270,10 +283,20 @@ class CEMRL(BaseAlgorithm):
             "exploit_policy_loss": exploit_pg,
             "value_loss": explore_vf + exploit_vf,
             "entropy": explore_entropy + exploit_entropy,
+            "explore_entropy": explore_entropy,
+            "exploit_entropy": exploit_entropy,
             "divergence": div,
             "explore_log_prob": action_logp,
             "exploit_log_prob": x_action_logp,
         }
+
+    def current_exploit_ent_coef(self) -> float:
+        """The exploit entropy coefficient now (``ent_coef`` unless set; a schedule is read at the progress left)."""
+        if self.exploit_ent_coef is None:
+            return self.ent_coef
+        if callable(self.exploit_ent_coef):
+            return float(self.exploit_ent_coef(self._current_progress_remaining))
+        return float(self.exploit_ent_coef)
 
     def divergence_term(self, features: th.Tensor, cached_log_probs: th.Tensor, valid: th.Tensor, rho: np.ndarray) -> th.Tensor:
         """Mean over acting steps of ``D(pi^(i)(. | trajectory rho(i)), cached pi^(rho(i))(. | trajectory rho(i)))``.
@@ -288,7 +311,8 @@ class CEMRL(BaseAlgorithm):
         starts = th.zeros(steps, batch, device=features.device)
         starts[0] = 1.0
         permuted = features.index_select(2, index)
-        logp, _, _ = self.policy.explore_forward(permuted, self.policy.explore_initial_state(batch, features.device), starts)
+        initial = self.policy.explore_initial_state(batch, features.device)
+        logp, _, _ = self.policy.explore_forward(permuted, initial, starts)
         mask = valid.index_select(2, index).float()
         d = self.policy.actions.divergence(logp, cached_log_probs.index_select(2, index).detach(), self.divergence)
         return (d * mask).sum() / mask.sum().clamp_min(1.0)
@@ -463,6 +487,37 @@ class CEMRL(BaseAlgorithm):
             "exploit_started": exploit | started,
         }
         return actions.cpu().numpy(), new_state
+
+
+class GeometricSchedule:
+    """``end * (start / end) ** progress_remaining``: from ``start`` at the first update to ``end`` at the last, log-linearly.
+
+    For ``exploit_ent_coef``. On Monty-Hall the exploit's good door is worth +0.1 against -1 for a
+    bad one, so an entropy bonus that keeps it trying doors (about 1, where the door probabilities
+    stay near those of the NOOP) is one that caps its sampled success (about 20% at coefficient 1,
+    73% at 0.1, 96% at 0.03, 99% at 0.02, for an exploit that knows the door); a fixed coefficient
+    either collapses to the NOOP before the exploit has learned to read the channel (0.05, 0.3) or
+    caps the success. A geometric decay from about 1 to about 0.01 over the run does both in turn.
+
+    :param start: the coefficient at the start (progress remaining 1), > 0.
+    :param end: the coefficient at the end (progress remaining 0), > 0.
+
+    >>> schedule = GeometricSchedule(1.0, 0.01)
+    >>> [round(schedule(p), 3) for p in (1.0, 0.5, 0.0)]
+    [1.0, 0.1, 0.01]
+    """
+
+    def __init__(self, start: float, end: float) -> None:
+        for name, value in (("start", start), ("end", end)):
+            if not np.isfinite(value) or value <= 0:
+                raise ValueError(f"GeometricSchedule's {name} must be a finite number > 0, got {value!r}")
+        self.start, self.end = float(start), float(end)
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.end * (self.start / self.end) ** float(progress_remaining)
+
+    def __repr__(self) -> str:
+        return f"GeometricSchedule({self.start}, {self.end})"
 
 
 def discounted_returns(rewards: th.Tensor, gamma: float) -> th.Tensor:

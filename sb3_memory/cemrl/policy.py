@@ -98,12 +98,25 @@ class CEMRLPolicy(nn.Module):
     :param hidden_size: units of a Rollout-LSTM (MetaLSTM) or of the central LSTM (CentralLSTM).
     :param meta_hidden_size: units of the Meta-LSTM (MetaLSTM only).
     :param exploit_hidden_size: units of the exploit LSTM.
-    :param exploit_pi_gain: orthogonal gain of the exploit policy head (0.01 as SB3's heads). The
+    :param exploit_pi_gain: orthogonal gain of the exploit policy head (SB3's heads use 0.01). The
         exploit sub-episode learns what the explore phase found only through ``r(h^m_T)``, whose
         differences between tasks are small at initialisation (about 1e-3 on 3-Monty-Hall); at 0.01
         they reach the logits at about 1e-6 and learning waits on a long plateau, during which the
         uninformed exploit policy drifts to the NOOP. Gain 1 shortens the plateau (measured with a
         scripted explore phase, ``tests/cemrl/test_exploit_learning.py``).
+    :param normalize_slots: the explore heads read their slot of the memory output layer-normalised
+        (no affine parameters). Without it, the explore policies become deterministic (what the
+        divergence loss asks) by growing the memory's output: on 10-Monty-Hall the channel's state
+        after the first step grew from 0.02 to 0.5 within 400 updates, dominated the Rollout-LSTMs'
+        gates at the step that reads the explore rewards, and cut the final channel state's
+        response to a rollout's reward tenfold (2.2e-3 to 1.4e-4), so the exploit never learned to
+        read it. Normalised, the heads' weights carry the determinism and the response stays
+        (1.6e-3 after 500 updates, then grows as the exploit learns to read it).
+    :param normalize_exploit: the exploit heads read the exploit LSTM's output layer-normalised (no
+        affine parameters): the task-dependent part of that output is small beside its common part
+        at initialisation, and normalising its scale let the exploit learn from a scripted explore
+        phase on 10-Monty-Hall about three times sooner (greedy success 0.5 at 400 updates against
+        1,200-1,600 without, entropy coefficient 1).
     """
 
     def __init__(
@@ -115,7 +128,9 @@ class CEMRLPolicy(nn.Module):
         hidden_size: int = 64,
         meta_hidden_size: int = 128,
         exploit_hidden_size: int = 64,
-        exploit_pi_gain: float = 0.01,
+        exploit_pi_gain: float = 1.0,
+        normalize_slots: bool = True,
+        normalize_exploit: bool = True,
     ) -> None:
         super().__init__()
         if memory not in COMMUNICATION_MEMORIES:
@@ -135,6 +150,8 @@ class CEMRLPolicy(nn.Module):
         else:
             self.memory = CentralLSTM(memory_input, self.n_explore, hidden_size)
         slot, n_logits = self.memory.slot_dim, self.actions.n_logits
+        self.normalize_slots = bool(normalize_slots)
+        self.normalize_exploit = bool(normalize_exploit)
         # Per-rollout heads as stacked weights: one einsum for all rollouts. Small policy weights as SB3.
         self.explore_pi_weight = nn.Parameter(th.randn(self.n_explore, slot, n_logits) * 0.01 / np.sqrt(slot))
         self.explore_pi_bias = nn.Parameter(th.zeros(self.n_explore, n_logits))
@@ -157,12 +174,23 @@ class CEMRLPolicy(nn.Module):
         :param state: the communication memory's state, batch ``B``.
         :param starts: ``[T, B]``, 1 at the first step of a meta-episode.
         """
+        slots, new_state = self.explore_slots(features, state, starts)
+        log_probs, values = self.explore_heads(slots)
+        return log_probs, values, new_state
+
+    def explore_slots(self, features: th.Tensor, state: State, starts: th.Tensor) -> tuple[th.Tensor, State]:
+        """The communication memory's output per rollout, ``[T, B, K, F]``, and its new state."""
         steps, batch = features.shape[:2]
         y, new_state = self.memory(features.reshape(steps, batch, -1), state, starts)
-        slots = y.reshape(steps, batch, self.n_explore, self.memory.slot_dim)
+        return y.reshape(steps, batch, self.n_explore, self.memory.slot_dim), new_state
+
+    def explore_heads(self, slots: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """Rollout ``k``'s heads on its slot ``[T, B, K, F]``: log-probs ``[T, B, K, sum(nvec)]``, values ``[T, B, K]``."""
+        if self.normalize_slots:
+            slots = nn.functional.layer_norm(slots, slots.shape[-1:])
         logits = th.einsum("tbkf,kfa->tbka", slots, self.explore_pi_weight) + self.explore_pi_bias
         values = (th.einsum("tbkf,kfa->tbka", slots, self.explore_vf_weight) + self.explore_vf_bias).squeeze(-1)
-        return self.actions.log_softmax(logits), values, new_state
+        return self.actions.log_softmax(logits), values
 
     def exploit_initial_state(self, explore_state: State) -> State:
         """``h^exploit_0 = r(h^m_T)``: the exploit LSTM's ``(h, c)`` ``[B, 1, H]`` from the channel's final state."""
@@ -176,6 +204,8 @@ class CEMRLPolicy(nn.Module):
         :param starts: ``[T, B]`` (zeros: the start state is not reset to zeros).
         """
         y, new_state = self.exploit_memory(features, state, starts)
+        if self.normalize_exploit:
+            y = nn.functional.layer_norm(y, y.shape[-1:])
         return self.actions.log_softmax(self.exploit_pi(y)), self.exploit_vf(y).squeeze(-1), new_state
 
     def set_training_mode(self, mode: bool) -> None:

@@ -70,3 +70,35 @@ def test_jensen_shannon_is_bounded_by_log_2_and_kl_matches_torch() -> None:
     th.testing.assert_close(symmetric_kl(a, b)[0], kl)
     with pytest.raises(ValueError, match="divergence must be one of"):
         divergence(a, b, "wasserstein")
+
+
+def expected_shared_return(scheme: str, opened: int, n_doors: int = 10, n_explore: int = 9) -> tuple[float, float]:
+    """Mean shared return and exploit success over the good door when ``opened`` rollouts open distinct doors, the rest NOOP.
+
+    The exploit plays the best it can on what the explore phase shows: the good door when a rollout
+    found it or one door is left; else the NOOP (a guess among two or more doors is worth < 0).
+    """
+    total, successes = 0.0, 0
+    for good in range(n_doors):
+        returns = [0.1 if door == good else -1.0 for door in range(opened)] + [0.0] * (n_explore - opened)
+        known = good < opened or n_doors - opened == 1
+        total += float(shared_return(th.tensor([returns]), th.tensor([0.1 if known else 0.0]), scheme)[0])
+        successes += known
+    return total / n_doors, successes / n_doors
+
+
+def test_on_10_monty_hall_the_schemes_optima_do_not_open_9_doors() -> None:
+    """With the thesis's rewards (+0.1, -1, NOOP 0), Max-Until-Exploit is best with 8 doors and a NOOP.
+
+    Nine doors make the exploit sure of the door every time, but cost -1 in the explore maximum when
+    the tenth door is the good one: 0.09 against 0.16 for eight doors, whose exploit succeeds 80% of
+    the time. So a run that reaches the scheme's optimum ends at 80% exploit success; the thesis's
+    100% with 9.00 doors visited is the nine-door configuration, where one rollout's switch to the
+    NOOP would gain 0.07. StDev-Until-Exploit is best at 6 doors (60%).
+    """
+    for scheme, best, success in (("max", 8, 0.8), ("stdev", 6, 0.6), ("zero", 9, 1.0)):
+        values = [expected_shared_return(scheme, m)[0] for m in range(10)]
+        assert int(np.argmax(values)) == best, (scheme, values)
+        assert expected_shared_return(scheme, best)[1] == pytest.approx(success)
+    assert expected_shared_return("max", 9)[0] == pytest.approx(0.09)
+    assert expected_shared_return("max", 8)[0] == pytest.approx(0.16)
