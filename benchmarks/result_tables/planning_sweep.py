@@ -599,9 +599,9 @@ def _header(runs: Runs) -> list[str]:
         "the one of highest mean validation %Opt (the thesis does not say how it picked its bests). Intervals: mean "
         f"over seeds with a 95% bootstrap interval of the mean ({bootstrap_text()}).",
         "- Thesis columns: its NEWS numbers, at 25k/5k/5k mazes and 30 epochs unless a table says otherwise.",
-        "- Table 3.8 (planning from first-person 3D ViZDoom images) is out of reach here: it needs ViZDoom (not "
-        "installed) to render 4 x m x m first-person images per maze, and 100 epochs on 10k mazes; this table has "
-        "no counterpart of it.",
+        "- Table 3.8 (planning from first-person 3D ViZDoom images) has its analogue in "
+        "[`planning_first_person.md`](planning_first_person.md): the suite's ray caster renders the 4 x m x m "
+        "first-person views in place of ViZDoom, at a reduced budget (not 100 epochs on 10k mazes).",
         f"- Machine: {machine_text(runs)}; {distinct(r['workers'] for r in runs)} worker process(es) with one torch thread each.",
         f"- Versions: {versions_text(runs)}.",
         budgets_line(TABLE),
