@@ -154,15 +154,26 @@ def _section(raw: Path, config: dict[str, Any], n_train: int, by_model: dict[str
         if gppn[1] <= vin[2] and vin[1] <= gppn[2]:
             verdict += " (the 95% intervals overlap)"
         lines.append(f"- Thesis: GPPN >= VIN test %Opt from first-person views: {gppn[0]:.1f} vs {vin[0]:.1f}, **{verdict}**.")
+    gaps = []
     for model in ordered(by_model, MODELS):
         accuracy = means[(model, "accuracy")][0]
         two_d = sweep.get((model, by_model[model][0]["metrics"]["iterations"], by_model[model][0]["metrics"]["kernel_size"]))
         if two_d:
             gap = means[(model, "optimal")][0] - float(np.mean(two_d))
+            gaps.append(abs(gap))
             lines.append(
                 f"- {model}: test %Acc {accuracy:.1f}; test %Opt {means[(model, 'optimal')][0]:.1f} from views against "
                 f"{np.mean(two_d):.1f} from the true design ({gap:+.1f} points)."
             )
+    accuracies = [means[(model, "accuracy")][0] for model in by_model]
+    if min(accuracies) >= 99.5 and gaps and max(gaps) < 3.0:
+        low, high = (f([row[3] for rows in THESIS_TABLE_3_8.values() for row in rows.values()]) for f in (min, max))
+        lines.append(
+            "- Every model reads the design off the views without error (test %Acc >= 99.5) and plans as well as from the "
+            "true design (within 3 points): a wall cell's views are blank here, so perception is not the bottleneck it is "
+            f"in the thesis's ViZDoom mazes (validation %Acc {low:g}-{high:g}), and the thesis's drop from 2D to first-person "
+            "%Opt does not appear at this setting."
+        )
     return [*lines, ""]
 
 
