@@ -15,7 +15,7 @@ length, and the training fps (the planner's cost).
 
 Run (from the repository root)::
 
-    python benchmarks/planning_agent.py            # 3 seeds x 2 agents x 48,000 steps (see the table for the time)
+    python benchmarks/planning_agent.py            # 6 seeds x 2 agents x 48,000 steps: about 40 min of one shared core
     python benchmarks/planning_agent.py --quick    # 2,048 steps, 1 seed, 16 episodes: a minute
     python benchmarks/regenerate.py --tables planning_agent
 
@@ -91,13 +91,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="2,048 steps per run, 1 seed, 16 evaluation episodes")
     parser.add_argument("--timesteps", type=int, default=None, help="env steps per run (default 48,000; --quick 2,048)")
-    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="default 0 1 2 (--quick: 0)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="default 0-5 (--quick: 0)")
     parser.add_argument("--agents", nargs="+", default=list(AGENTS), choices=list(AGENTS))
     parser.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
     parser.add_argument("--out", type=Path, default=RAW / TABLE)
     args = parser.parse_args(argv)
     settings = Config(eval_episodes=16) if args.quick else Config()
-    seeds = args.seeds or ([0] if args.quick else [0, 1, 2])
+    seeds = args.seeds or ([0] if args.quick else [0, 1, 2, 3, 4, 5])
     cells = grid([ENV_ID], args.agents, seeds, args.timesteps or (2_048 if args.quick else 48_000))
     cells.sort(key=lambda c: (c.seed, list(AGENTS).index(c.policy)))  # seed by seed: a partial grid has both agents
     config = dataclasses.asdict(settings)
