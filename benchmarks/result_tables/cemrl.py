@@ -113,8 +113,8 @@ def build_cemrl(raw: Path, out: Path) -> list[Path]:
         "- RL² / ERL²: MemoryPPO in its A2C setting (one epoch, one minibatch, no advantage normalisation, "
         "`gae_lambda=1`) with an LSTM shared by all trials; CEMRL: Meta-LSTM, A2C; both Adam, one step per batch.",
         f"- What each scheme can reach (exact, over the 10 good doors, with the thesis's rewards +0.1 / -1 / NOOP 0 and "
-        f"an exploit that opens the door it knows and else the NOOP): {_optima_text()}. The thesis's 100% with 9.00 "
-        "doors visited is the nine-door configuration, which Max- and StDev-Until-Exploit do not prefer.",
+        f"an exploit that opens the door it knows and else the NOOP): {_optima_text()}. Nine distinct doors give 100%; "
+        "the thesis's 100% with 9.00 doors visited is that configuration, which Max- and StDev-Until-Exploit do not prefer.",
         f"- Machine: {machine_text(runs)}; {distinct(r['workers'] for r in runs)} worker process(es), one torch thread.",
         f"- Versions: {versions_text(runs)}.",
         "",
@@ -173,26 +173,26 @@ def build_cemrl(raw: Path, out: Path) -> list[Path]:
     return [*write_table(out, TABLE, lines, CSV_HEADER, csv_rows), out / f"{TABLE}.png"]
 
 
-def _optima_text(n_doors: int = 10, n_explore: int = 9) -> str:
-    """Per scheme, the number of distinct doors (the other rollouts on the NOOP) with the best expected shared return."""
+def _scheme_best(scheme: str, n_doors: int = 10, n_explore: int = 9) -> tuple[int, float, float]:
+    """Distinct doors (the other rollouts on the NOOP), exploit success % and expected shared return of the scheme's optimum."""
+    best = (-np.inf, 0, 0.0)
+    for opened in range(n_explore + 1):
+        total, known_share = 0.0, 0.0
+        for good in range(n_doors):
+            returns = np.array([0.1 if door == good else -1.0 for door in range(opened)] + [0.0] * (n_explore - opened))
+            known = good < opened or n_doors - opened == 1
+            total += {"max": returns.max(), "stdev": returns.std(), "zero": 0.0}[scheme] + (0.1 if known else 0.0)
+            known_share += known / n_doors
+        best = max(best, (total / n_doors, opened, 100 * known_share))
+    return best[1], best[2], best[0]
+
+
+def _optima_text() -> str:
+    """Each scheme's optimum (:func:`_scheme_best`) as a sentence."""
     parts = []
     for scheme in ("max", "stdev", "zero"):
-        values = []
-        for opened in range(n_explore + 1):
-            total, known_share = 0.0, 0.0
-            for good in range(n_doors):
-                returns = np.array([0.1 if door == good else -1.0 for door in range(opened)] + [0.0] * (n_explore - opened))
-                known = good < opened or n_doors - opened == 1
-                term = {"max": returns.max(), "stdev": returns.std(), "zero": 0.0}[scheme]
-                total += term + (0.1 if known else 0.0)
-                known_share += known / n_doors
-            values.append((total / n_doors, opened, known_share))
-        best = max(values)
-        nine = values[n_explore]
-        parts.append(
-            f"{scheme}: best at {best[1]} doors (return {best[0]:.3f}, exploit success {100 * best[2]:.0f}%; "
-            f"{n_explore} doors: {nine[0]:.3f}, {100 * nine[2]:.0f}%)"
-        )
+        opened, success, value = _scheme_best(scheme)
+        parts.append(f"{scheme}: best at {opened} doors (expected shared return {value:.3f}, exploit success {success:.0f}%)")
     return "; ".join(parts)
 
 
@@ -214,7 +214,8 @@ def _verdicts(means: dict[str, tuple[tuple[float, float, float], list[float]]]) 
         every = all(value >= 95 for value in cemrl[1])
         lines.append(
             f"- Target: CEMRL (Max-Until-Exploit) >= 95% final exploit success in every seed: seeds "
-            f"{', '.join(f'{v:.1f}' for v in cemrl[1])}%, **{'met' if every else 'NOT MET'}**."
+            f"{', '.join(f'{v:.1f}' for v in cemrl[1])}%, **{'met' if every else 'NOT MET'}** (the scheme's optimum "
+            f"has {_scheme_best('max')[1]:.0f}% exploit success; see above)."
         )
     if cemrl is not None and erl2 is not None:
         above = cemrl[0][0] > erl2[0][0] and cemrl[0][1] > erl2[0][2]

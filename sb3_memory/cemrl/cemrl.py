@@ -11,7 +11,8 @@ step on
   undiscounted as in §5.2.2);
 * the exploit policy gradient: Monte-Carlo returns of the exploit sub-episode, discounted by
   ``gamma``, minus its value;
-* value losses (``vf_coef``), entropy bonuses (``ent_coef``), and the divergence loss
+* value losses (``vf_coef``), entropy bonuses (``ent_coef``; the exploit's own ``exploit_ent_coef``
+  where given, a number or a schedule such as :class:`GeometricSchedule`), and the divergence loss
   (``divergence_coef``, §5.2.3) between rollout policies on a derangement of the trajectories.
 
 Each term is a mean over its phase's acting steps (explore and exploit weigh alike whatever ``K``).
