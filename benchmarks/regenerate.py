@@ -125,11 +125,17 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--raw", type=Path, default=RESULTS / "raw", help="raw results folder (default benchmarks/results/raw)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="tables folder (default benchmarks/results)")
     parser.add_argument("--tables", nargs="+", choices=sorted(TABLES), help="tables to rebuild (default all)")
-    parser.add_argument("--readme", default=str(README), help="README to copy the ratios into ('' for none)")
+    parser.add_argument(
+        "--readme",
+        default=None,
+        help="README to copy the excerpts into ('' for none; default: the repository's README when --out is "
+        "benchmarks/results, none otherwise, so that tables built elsewhere never overwrite its excerpts)",
+    )
     args = parser.parse_args(argv)
     regenerate(args.raw, args.out, args.tables)
-    if args.readme and Path(args.readme).is_file() and update_readme(Path(args.readme), args.out):
-        print(f"updated {args.readme}")
+    readme = args.readme if args.readme is not None else str(README) if args.out.resolve() == RESULTS.resolve() else ""
+    if readme and Path(readme).is_file() and update_readme(Path(readme), args.out):
+        print(f"updated {readme}")
 
 
 if __name__ == "__main__":

@@ -155,6 +155,13 @@ def test_readme_gets_the_regenerated_ratios(tmp_path: Path) -> None:
     assert not regenerate.update_readme(readme, out)  # a second pass changes nothing
 
 
+def test_tables_built_elsewhere_leave_the_readme_alone(tmp_path: Path) -> None:
+    readme = regenerate.README.read_text()
+    regenerate.main(["--raw", str(FIXTURE / "raw"), "--out", str(tmp_path), "--tables", "ppo_throughput"])
+    assert (tmp_path / "ppo_throughput.md").is_file()
+    assert regenerate.README.read_text() == readme  # the fixture's excerpt did not replace the real one
+
+
 def test_readme_excerpt_stops_at_its_end_marker(tmp_path: Path) -> None:
     out = tmp_path / "results"
     out.mkdir()

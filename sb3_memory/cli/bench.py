@@ -122,7 +122,14 @@ def run_table(folder: Path, table: str, *, quick: bool = False, full: bool = Fal
         code = _run_script(folder, script, arguments)
         if code != 0:
             return code
-    print(f"Raw results are in {folder / 'results' / 'raw'}; rebuild the table with: sb3-memory regenerate --tables {table}")
+    if "--out" in options or any(option.startswith("--out=") for option in options):
+        # The scripts wrote where --out said; regenerate reads results/raw unless told otherwise.
+        print(
+            f"Raw results are in the --out folder; to build a table from them, put them in DIR/{table}/ and run: "
+            f"sb3-memory regenerate --raw DIR --out DIR --tables {table}"
+        )
+    else:
+        print(f"Raw results are in {folder / 'results' / 'raw'}; rebuild the table with: sb3-memory regenerate --tables {table}")
     return 0
 
 
