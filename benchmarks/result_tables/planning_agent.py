@@ -44,6 +44,9 @@ def _header(runs: Runs) -> list[str]:
         "the Neural Map's memory toward a goal map that the agent embeds from its reads (learned cell keys times an "
         "embedding of the global read and context, plus a 1x1 convolution of the map, softmax over cells); its action "
         "logits at the agent's cell join the memory's output. `Neural Map`: `NeuralMapPolicy` with the same map.",
+        "- No ablation here separates planning from the head's added parameters and outputs (a head of the same size "
+        "without the GPPN's recurrence was not run); the task is small (6 actions to the goal), so it tests whether "
+        "the planner gets in the way more than whether it plans.",
         "- Success: percent of evaluation episodes (sampled actions) that reach the goal; mean over seeds with a 95% "
         f"bootstrap interval of the mean ({bootstrap_text()}); a seed counts as solving the maze at >= {SOLVED:g}%.",
         "- Thesis: no number. The thesis proposes composing a planner with a map memory in its closing chapter but reports "
