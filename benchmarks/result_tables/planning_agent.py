@@ -122,7 +122,8 @@ def build_planning_agent(raw: Path, out: Path) -> list[Path]:
         by_setting[(json.dumps(record["config"], sort_keys=True), record["cell"]["budget"])][record["cell"]["policy"]].append(
             record
         )
-    lines, csv_rows = [*_header(runs), "## Success by setting", ""], []
+    lines = [*_header(runs), "## Success by setting", ""]
+    csv_rows: list[list[Any]] = []
     settings = sorted(by_setting.items(), key=lambda item: -item[0][1])  # the largest budget first
     for index, ((key, budget), by_agent) in enumerate(settings):
         config = json.loads(key)

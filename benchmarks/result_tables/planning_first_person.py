@@ -160,19 +160,23 @@ def _section(raw: Path, config: dict[str, Any], n_train: int, by_model: dict[str
         two_d = sweep.get((model, by_model[model][0]["metrics"]["iterations"], by_model[model][0]["metrics"]["kernel_size"]))
         if two_d:
             gap = means[(model, "optimal")][0] - float(np.mean(two_d))
-            gaps.append(abs(gap))
+            gaps.append(gap)
             lines.append(
                 f"- {model}: test %Acc {accuracy:.1f}; test %Opt {means[(model, 'optimal')][0]:.1f} from views against "
                 f"{np.mean(two_d):.1f} from the true design ({gap:+.1f} points)."
             )
     accuracies = [means[(model, "accuracy")][0] for model in by_model]
-    if min(accuracies) >= 99.5 and gaps and max(gaps) < 3.0:
+    if min(accuracies) >= 99.5:
         low, high = (f([row[3] for rows in THESIS_TABLE_3_8.values() for row in rows.values()]) for f in (min, max))
         lines.append(
-            "- Every model reads the design off the views without error (test %Acc >= 99.5) and plans as well as from the "
-            "true design (within 3 points): a wall cell's views are blank here, so perception is not the bottleneck it is "
-            f"in the thesis's ViZDoom mazes (validation %Acc {low:g}-{high:g}), and the thesis's drop from 2D to first-person "
-            "%Opt does not appear at this setting."
+            "- Every model reads the design off the views without error (test %Acc >= 99.5): a wall cell's views are blank "
+            "here, so perception is not the bottleneck it is in the thesis's ViZDoom mazes (validation %Acc "
+            f"{low:g}-{high:g})."
+        )
+    if gaps and min(gaps) > -3.0:
+        lines.append(
+            "- No model plans more than 3 points worse from the views than from the true design: the thesis's drop from 2D "
+            "to first-person %Opt does not appear at this setting."
         )
     return [*lines, ""]
 
@@ -182,9 +186,10 @@ def build_planning_first_person(raw: Path, out: Path) -> list[Path]:
     runs = [record for _, record in load_table(raw, TABLE, "first_person")]
     by_config: dict[tuple[str, int], dict[str, Runs]] = defaultdict(lambda: defaultdict(list))
     for record in runs:
-        key = (json.dumps(record["config"], sort_keys=True), record["cell"]["budget"])
-        by_config[key][record["cell"]["policy"]].append(record)
-    lines, csv_rows = [*_header(runs), "## Scores by setting", ""], []
+        setting = (json.dumps(record["config"], sort_keys=True), record["cell"]["budget"])
+        by_config[setting][record["cell"]["policy"]].append(record)
+    lines = [*_header(runs), "## Scores by setting", ""]
+    csv_rows: list[list[Any]] = []
     settings = sorted(by_config.items(), key=lambda item: (-json.loads(item[0][0])["epochs"], -item[0][1]))
     for index, ((key, n_train), by_model) in enumerate(settings):
         config = json.loads(key)
