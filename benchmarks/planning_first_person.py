@@ -16,7 +16,7 @@ so that the table can put the planner that reads the true 2D design beside the o
 
 Run (from the repository root)::
 
-    python benchmarks/planning_first_person.py           # N = 500, 10 epochs, 2 seeds: about 20 min of one core
+    python benchmarks/planning_first_person.py           # N = 500, 10 epochs, 2 seeds: 40 min of one shared core (measured)
     python benchmarks/planning_first_person.py --quick   # N = 32, 2 epochs, K = 3: a minute
     python benchmarks/planning_first_person.py --full    # Table 3.8's N = 10k, K = 30, lr 5e-4, 100 epochs, 3 kernels
     python benchmarks/regenerate.py --tables planning_first_person
