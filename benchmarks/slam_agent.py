@@ -15,7 +15,9 @@ with ``NeuralMapPolicy`` on one *position input*:
 
 then plays ``eval_episodes`` episodes with sampled actions (the wrapper on, as in training) and records
 each episode's success and, per step, the distance between the observed and the true position and
-whether they fall in different map cells (the Neural Map floors positions to cells). A ``drift``
+whether their floors differ (``cell_off_rate``: the cells the Neural Map wrote before commit 91f95fa; it
+now maps a position to the cell whose centre it names, ``floor(p + 1/2)``, so this share overstates the
+wrong writes of the runs since then). A ``drift``
 record measures the same two errors by step, over ``drift_steps`` steps of random, mostly forward
 actions, for the estimate and both sigmas (the agents' own episodes are short: about 7 steps).
 
@@ -165,7 +167,7 @@ def make_env(settings: Config, position_input: str, estimator_file: str) -> Any:
 
 
 def _errors(observed: Any, true: Any) -> tuple[float, float]:
-    """Distance (cells) and whether the Neural Map's cells (the floors) differ."""
+    """Distance (cells) and whether the floors of the positions differ (see the module docstring)."""
     import numpy as np
 
     observed, true = np.asarray(observed, dtype=np.float64), np.asarray(true, dtype=np.float64)

@@ -62,9 +62,11 @@ def _setting(config: dict[str, Any], budget: str, estimator: dict[str, Any] | No
             f"{np.pi / 2:.3f} rad."
         )
     lines += [
-        "- Position error: distance (cells) between the observed and the true position, and the share of steps where "
-        "they lie in different map cells (the Neural Map floors a position to its cell, as the thesis's eq. in §2.5.4, so "
-        "on a grid, whose true positions are integers, any error below zero on either axis moves the write one cell).",
+        "- Position error: distance (cells) between the observed and the true position, and the share of steps whose "
+        "observed and true positions have different floors: on a grid, whose true positions are integers, any error "
+        "below zero on either axis. That is where the Neural Map wrote before commit 91f95fa; since then it writes at "
+        "the cell whose centre the position names (`floor(p + 1/2)`), so errors under half a cell stay in the right "
+        "cell and this share overstates its wrong writes.",
         f"- Means over seeds with 95% bootstrap intervals of the mean ({bootstrap_text()}).",
         "",
     ]
@@ -104,7 +106,7 @@ def _success_table(by_input: dict[str, list[dict[str, Any]]], csv_rows: list[lis
         "per seed",
         f"seeds at >= {SOLVED:g}%",
         "position error (cells)",
-        "steps in a wrong map cell %",
+        "steps with another floor %",
         "thesis Table 2.3 (Doom Indicator, size 4)",
     ]
     return markdown_table(header, rows, "lrrlrrrr")
@@ -143,7 +145,7 @@ def _drift_table(drift: dict[str, Any], csv_rows: list[list[Any]]) -> list[str]:
             csv_rows.append(["drift_distance", name, step, n, number(distance), "", ""])
             csv_rows.append(["drift_cell_off_percent", name, step, n, number(100 * cell_off), "", ""])
         rows.append(row)
-    header = ["step"] + [column for name in names for column in (f"{name}: cells", "wrong cell %")]
+    header = ["step"] + [column for name in names for column in (f"{name}: cells", "other floor %")]
     return markdown_table(header, rows, "r" * len(header))
 
 
