@@ -192,12 +192,18 @@ def _env_section(env_id: str, by_memory: ByMemory, csv_rows: list[list[Any]]) ->
     lines += [*markdown_table([*header, "/ LSTM", "fps (shared CPU)", "thesis DMLab-30 HNR"], rows, "lrrrrrrr"), ""]
     # The target is stated for I-Maze (the thesis's Fig. 7.1); other envs show the ratios only.
     if lstm is not None and "GTrXL (GRU)" in mean_steps and "IMaze" in env_id:
-        lines += _verdict(mean_steps)
+        fewest = min(len(group) for group in by_memory.values())
+        if fewest < VERDICT_MIN_SEEDS:
+            lines += [f"Target: not judged yet ({fewest} seed(s) of some memory; the verdict needs {VERDICT_MIN_SEEDS}).", ""]
+        else:
+            lines += _verdict(mean_steps)
     if "LSTM" in by_memory and min(len(group) for group in by_memory.values()) >= AGGREGATE_MIN_SEEDS:
         lines += _aggregate(by_memory)
     return lines
 
 
+#: Seeds per memory before the I-Maze target is judged.
+VERDICT_MIN_SEEDS = 2
 #: Seeds per memory before the rliable aggregate is shown (IQM trims a quarter at each end).
 AGGREGATE_MIN_SEEDS = 4
 
