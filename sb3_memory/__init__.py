@@ -24,6 +24,7 @@ if TYPE_CHECKING:
     from sb3_memory.localization.perception import CosineLikelihood
     from sb3_memory.localization.policy import ActiveNeuralLocalizationPolicy
     from sb3_memory.memory import EgoNeuralMapMemory, GRUMemory, GTrXLMemory, LSTMMemory, Memory, NeuralMapMemory
+    from sb3_memory.planning.agent import PlanningNeuralMapPolicy
     from sb3_memory.planning.data import MazeDataset
     from sb3_memory.planning.models import GPPN, VIN
     from sb3_memory.policies import (
@@ -79,6 +80,7 @@ _NAMES_BY_MODULE = {
     "sb3_memory.localization.belief": ("BeliefFilterMemory",),
     "sb3_memory.localization.perception": ("CosineLikelihood",),
     "sb3_memory.localization.policy": ("ActiveNeuralLocalizationPolicy",),
+    "sb3_memory.planning.agent": ("PlanningNeuralMapPolicy",),
     "sb3_memory.planning.data": ("MazeDataset",),
     "sb3_memory.planning.models": ("GPPN", "VIN"),
     "sb3_memory.slam.data": ("TrajectorySet",),
@@ -129,6 +131,7 @@ __all__ = [
     "NeuralMapMemory",
     "NeuralMapPolicy",
     "OdometryNoise",
+    "PlanningNeuralMapPolicy",
     "SeedTasks",
     "TaskDistribution",
     "TaskEnvTasks",
