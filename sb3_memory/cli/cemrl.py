@@ -174,7 +174,7 @@ def evaluate_cemrl_run(args: argparse.Namespace, model_path: Path, config: dict[
         raise UsageError(f"cannot load {model_path} as a CEMRL model: {error}") from error
     env_id = args.env or config["env"]
     import_gym_packages([*config.get("gym_packages", []), *args.gym_packages])
-    env_kwargs = {**(config.get("env_kwargs") or {} if env_id == config["env"] else {}), **dict(args.env_kwargs)}
+    env_kwargs = {**((config.get("env_kwargs") or {}) if env_id == config["env"] else {}), **dict(args.env_kwargs)}
     split = "test" if args.test_split else "train"
     tasks = _family(EnvSource(env_id, env_kwargs), split)
     seed = args.seed if args.seed is not None else int(config.get("seed", 0)) + EVAL_SEED_OFFSET
