@@ -18,9 +18,12 @@ def one_torch_thread() -> Iterator[None]:
     th.set_num_threads(threads)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def local_ray() -> Iterator[None]:
-    """Ray on this machine with two CPUs, started once and shut down at the end.
+    """Ray on this machine with two CPUs, started once for these tests and shut down after them.
+
+    Package scope, not session scope: a Ray cluster left running under the rest of the suite (its
+    raylet and idle workers) was alive in the one run where a later test hung.
 
     Ray's workers run at niceness 15, which starves them for minutes on a busy shared machine; the
     tests ask for 0 (``RAY_worker_niceness``, what Ray's own job manager sets for its drivers).

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import multiprocessing
+import time
 from pathlib import Path
 from typing import Any
 
@@ -66,3 +68,21 @@ def test_bad_settings_raise_value_errors(tmp_path: Path) -> None:
         TrainConfig(out=str(tmp_path), steps=30)
     with pytest.raises(ValueError, match="variant"):
         TrainConfig(out=str(tmp_path), variant="doom")
+
+
+def test_a_dead_data_worker_or_a_slow_batch_raises_instead_of_hanging() -> None:
+    """A lost batch used to leave the trainer waiting forever (a ``multiprocessing.Pool`` never gives it back)."""
+    spec = StreamSpec("2d", world_config("2d", steps=8, cells=3), 2, seed=0)
+    with TrajectoryStream(spec, workers=1) as stream:
+        next(stream)
+        for worker in multiprocessing.active_children():
+            worker.kill()
+        with pytest.raises(RuntimeError, match=r"data worker 0 .* died"):
+            for _ in range(4):  # the batches it made before it died (prefetch 2) come first
+                next(stream)
+    started = time.perf_counter()
+    slow = StreamSpec("2d", world_config("2d", steps=4096, cells=9), 64, seed=0)
+    with TrajectoryStream(slow, workers=1, timeout=0.5) as stream, pytest.raises(RuntimeError, match=r"took over 0\.5 s"):
+        next(stream)
+    assert time.perf_counter() - started < 30  # closing kills the busy worker instead of waiting for its batch
+    assert not multiprocessing.active_children()
