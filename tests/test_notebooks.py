@@ -146,12 +146,34 @@ def check_belief_propagation(text: str, full: bool) -> None:
         assert float(anl) > float(markov) + 0.1, (anl, markov)
 
 
+def check_cemrl_doors(text: str, full: bool) -> None:
+    updates, episodes = (3000, 1024) if full else (20, 64)
+    assert f"budget {'full' if full else 'small'!r}: {updates} updates of 16 meta-episodes, {episodes} test meta-episodes" in text
+    assert len(numbers(rf"^{updates} updates in {NUMBER} s$", text)) == 1
+    rows = numbers(
+        rf"^(\w+): doors distinct in {NUMBER} of {episodes} meta-episodes \(independent uniform choices: 0.192, "
+        rf"independent with these rollouts' own frequencies: {NUMBER}\), unique doors {NUMBER}, exploit success {NUMBER}$",
+        text,
+    )
+    assert [name for name, *_ in rows] == ["untrained", "trained"]
+    played = {name: [float(value) for value in values] for name, *values in rows}
+    for distinct, independent, doors, success in played.values():
+        assert 0.0 <= distinct <= 1.0 and 0.0 <= independent <= 1.0 and 0.0 <= doors <= 4.0 and 0.0 <= success <= 1.0
+    for name in played:  # one line per explore rollout: the action it takes most
+        opened = numbers(rf"^{name}: rollout (\d) (?:takes the NOOP|opens door (\d)) in {NUMBER} of them$", text)
+        assert [int(k) for k, *_ in opened] == [0, 1, 2, 3]
+    if full:  # the trained rollouts open 3 distinct doors (one NOOP: the Max-Until-Exploit optimum), the exploit reads them
+        distinct, _, doors, success = played["trained"]
+        assert distinct >= 0.9 and doors >= 2.7 and success >= played["untrained"][3] + 0.2, played
+
+
 #: Per notebook: what it must print, and its figures (at either budget).
 CHECKS: dict[str, tuple[Callable[[str, bool], None], int]] = {
     "quickstart": (check_quickstart, 2),
     "gtrxl_attention": (check_gtrxl_attention, 2),
     "neural_map_context": (check_neural_map_context, 2),
     "belief_propagation": (check_belief_propagation, 1),
+    "cemrl_doors": (check_cemrl_doors, 2),
 }
 
 
