@@ -121,7 +121,8 @@ def build_parser() -> argparse.ArgumentParser:
         "  sb3-memory train --env sb3_memory/GoalSearch-v0 --policy NeuralMapPolicy --env-kwargs maze_sizes:[7]\n"
         "  sb3-memory train --env CartPole-v1 --policy MlpGTrXLPolicy --hparams my_gtrxl.yml\n"
         "  sb3-memory train --gym-packages my_package --env MyEnv-v0   (or --env my_package:MyEnv-v0)\n"
-        "  sb3-memory train --algo cemrl --env sb3_memory/MontyHall-v0 --env-kwargs n_doors:3 --algo-kwargs n_explore:2\n"
+        "  sb3-memory train --algo cemrl --env sb3_memory/MontyHall-v0 --env-kwargs n_doors:3 \\\n"
+        "      --algo-kwargs n_explore:3 ent_coef:0.05 exploit_ent_coef:geometric_1.0_0.01 --timesteps 25600\n"
         + "\n"
         + textwrap.fill(
             f"envs: {', '.join(ENV_IDS)}, metaworld/<env> (Meta-World ML1), metaworld/ML10, highway-env ids "
@@ -158,7 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="KEY:VALUE",
         help="CEMRL's options with --algo cemrl: n_explore:9 reward_scheme:max divergence_coef:1.0 ent_coef:0.05 "
-        "(see help(sb3_memory.CEMRL))",
+        "(see help(sb3_memory.CEMRL)); learning_rate and exploit_ent_coef also take schedules, lin_<start> or "
+        "geometric_<start>_<end> (exploit_ent_coef:geometric_1.0_0.01)",
     )
     train.add_argument(
         "--meta-trials",

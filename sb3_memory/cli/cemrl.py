@@ -2,7 +2,9 @@
 
 CEMRL plays a task family, not an env: ``--env`` names one (a ``sb3_memory`` TaskEnv id such as
 ``sb3_memory/MontyHall-v0``, ``metaworld/<env>`` or a highway-env id), ``--env-kwargs`` its options
-and ``--algo-kwargs`` CEMRL's own (``n_explore:9 reward_scheme:max divergence_coef:1.0``). The run
+and ``--algo-kwargs`` CEMRL's own (``n_explore:9 reward_scheme:max divergence_coef:1.0``). An option that
+takes a schedule (``learning_rate``, ``exploit_ent_coef``) also takes ``lin_<start>`` (the RL Zoo's
+linear decay to 0) or ``geometric_<start>_<end>`` (:class:`~sb3_memory.cemrl.GeometricSchedule`). The run
 folder holds ``model.zip``, ``config.yml`` (with ``algo: cemrl``, which ``evaluate`` reads back),
 ``scores.json`` and the TensorBoard logs. The score plays fresh concurrent meta-episodes with
 deterministic actions and reports the exploit sub-episode's success and return and the distinct
@@ -24,7 +26,7 @@ import torch as th
 import yaml
 from stable_baselines3.common.logger import configure
 
-from sb3_memory.cemrl import CEMRL, ConcurrentMetaEpisodes
+from sb3_memory.cemrl import CEMRL, ConcurrentMetaEpisodes, GeometricSchedule
 from sb3_memory.cli.common import EVAL_SEED_OFFSET, EnvSource, UsageError, check_device, import_gym_packages
 from sb3_memory.cli.train import save_atomically
 
@@ -32,6 +34,40 @@ from sb3_memory.cli.train import save_atomically
 DEFAULT_TIMESTEPS = 50_000
 #: CEMRL's communication memories (``--policy``); the first is the default.
 MEMORIES = ("MetaLSTM", "CentralLSTM")
+#: CEMRL's options that take a schedule (a function of the progress remaining, 1 -> 0).
+SCHEDULE_OPTIONS = ("learning_rate", "exploit_ent_coef")
+
+
+class LinearSchedule:
+    """``start * progress_remaining``: the RL Zoo's ``lin_<start>``, from ``start`` to 0 over the run."""
+
+    def __init__(self, start: float) -> None:
+        self.start = float(start)
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.start * float(progress_remaining)
+
+    def __repr__(self) -> str:
+        return f"LinearSchedule({self.start})"
+
+
+def parse_schedule(option: str, value: object) -> object:
+    """``lin_<start>`` or ``geometric_<start>_<end>`` as a schedule; any other value as it is."""
+    if not isinstance(value, str) or not value.startswith(("lin_", "geometric_")):
+        return value
+    kind, *numbers = value.split("_")
+    try:
+        floats = [float(number) for number in numbers]
+        if kind == "lin" and len(floats) == 1 and np.isfinite(floats[0]) and floats[0] >= 0:
+            return LinearSchedule(floats[0])
+        if kind == "geometric" and len(floats) == 2:
+            return GeometricSchedule(*floats)
+    except ValueError:
+        pass
+    raise UsageError(
+        f"{option}:{value} is not a schedule: write lin_<start> (e.g. lin_0.001) or "
+        "geometric_<start>_<end> with both > 0 (e.g. geometric_1.0_0.01)"
+    )
 
 
 @dataclass
@@ -122,8 +158,9 @@ def cmd_train_cemrl(args: argparse.Namespace) -> int:
     if args.n_envs is not None:
         algo_kwargs["n_envs"] = args.n_envs
     th.set_num_threads(args.threads)
+    options = {key: parse_schedule(key, value) if key in SCHEDULE_OPTIONS else value for key, value in algo_kwargs.items()}
     try:
-        model = CEMRL(policy, tasks, seed=args.seed, device=device, **algo_kwargs)
+        model = CEMRL(policy, tasks, seed=args.seed, device=device, **options)
     except (ValueError, TypeError) as error:
         raise UsageError(f"CEMRL rejected the options {algo_kwargs}: {error}") from error
     timesteps = args.timesteps or DEFAULT_TIMESTEPS

@@ -53,6 +53,8 @@ def test_train_writes_a_run_that_evaluate_scores_the_same_way(cemrl_run: Path, c
         ([*MONTY, "--policy", "MlpLstmPolicy"], "--policy MetaLSTM or CentralLSTM"),
         ([*MONTY, "--algo-kwargs", "reward_scheme:best"], "CEMRL rejected the options"),
         ([*MONTY, "--algo-kwargs", "n_door:3"], "CEMRL rejected the options"),
+        ([*MONTY, "--algo-kwargs", "exploit_ent_coef:geometric_1.0"], "exploit_ent_coef:geometric_1.0 is not a schedule"),
+        ([*MONTY, "--algo-kwargs", "learning_rate:lin_fast"], "learning_rate:lin_fast is not a schedule"),
         (["--algo", "cemrl", "--env", "CartPole-v1"], "has no task family for CEMRL"),
         (["--env", "CartPole-v1", "--algo-kwargs", "n_explore:2"], "--algo-kwargs are CEMRL's options"),
     ],
@@ -63,3 +65,17 @@ def test_bad_command_lines_say_what_to_change(
     code, _, error = run(capsys, "train", *argv, "--timesteps", "60", "--out", str(tmp_path / "run"))
     assert code == 2 and message in error, error
     assert not (tmp_path / "run").exists()  # nothing written before the command line is checked
+
+
+def test_schedules_from_the_command_line_train_and_save(tmp_path: Path) -> None:
+    """``geometric_<start>_<end>`` and ``lin_<start>`` reach CEMRL as schedules; config.yml keeps what was typed."""
+    options = ["n_explore:2", "n_envs:4", "exploit_ent_coef:geometric_1.0_0.01", "learning_rate:lin_0.001"]
+    out = tmp_path / "run"
+    argv = [*MONTY, "--algo-kwargs", *options, "--timesteps", "120", "--eval-episodes", "4", "--out", str(out)]
+    assert main(["train", *argv]) == 0
+    assert yaml.safe_load((out / "config.yml").read_text())["algo_kwargs"]["exploit_ent_coef"] == "geometric_1.0_0.01"
+    model = CEMRL.load(out / "model.zip")
+    assert repr(model.exploit_ent_coef) == "GeometricSchedule(1.0, 0.01)"
+    model._current_progress_remaining = 0.5
+    assert model.current_exploit_ent_coef() == pytest.approx(0.1)
+    assert model.lr_schedule(0.5) == pytest.approx(0.0005)
