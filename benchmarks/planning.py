@@ -17,6 +17,7 @@ Run (from the repository root)::
     python benchmarks/planning.py            # N = 2000, 15 epochs, 2 seeds: about an hour on 2 cores
     python benchmarks/planning.py --quick    # N = 128, 2 epochs, K = 5, F = 3: a minute or two
     python benchmarks/planning.py --full     # Table 3.4's N = 10k, 30 epochs, 3 seeds: about 10 hours on 2 cores
+    python benchmarks/planning.py --kernels news moore diffdrive --sizes 500 --epochs 10   # every kernel at one budget
     python benchmarks/regenerate.py --tables planning
 
 A rerun skips the cells already recorded with the same config (see :mod:`harness`).
@@ -34,6 +35,8 @@ from common import RAW
 from harness import Cell, grid, run_grid
 
 TABLE = "planning"
+#: The transition kernels of :mod:`sb3_memory.planning.kernels` (``--kernels``).
+KERNEL_NAMES = ("news", "moore", "diffdrive")
 #: Table name of a model -> the trainer's model name.
 MODELS = {"VIN": "vin", "GPPN": "gppn"}
 
@@ -121,6 +124,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=None, help="training-set sizes N (default 2000)")
     parser.add_argument("--seeds", type=int, nargs="+", default=None, help="seeds (default 0 1)")
     parser.add_argument("--models", nargs="+", default=list(MODELS), choices=list(MODELS))
+    parser.add_argument(
+        "--kernels",
+        nargs="+",
+        default=["news"],
+        choices=KERNEL_NAMES,
+        help="transition kernels, one table section each (default news; Table 3.4 has all three)",
+    )
     for name in ("epochs", "iterations", "kernel_size", "n_validation", "n_test"):
         parser.add_argument("--" + name.replace("_", "-"), type=int, default=None, help=f"{name} (default: the budget's)")
     parser.add_argument("--workers", type=int, default=2, help="parallel processes (default 2, one per core)")
@@ -128,12 +138,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     args = parser.parse_args(argv)
     chosen = QUICK if args.quick else FULL if args.full else DEFAULT
     changes = {**chosen["config"], **{k: v for k, v in vars(args).items() if k in Config.__annotations__ and v is not None}}
-    config = dataclasses.asdict(Config(**changes))
-    label = f"mazes{config['size']}-{config['kernel']}-{config['generator']}"
-    cells = grid([label], args.models, args.seeds or chosen["seeds"], 0)
-    cells = [Cell(c.env_id, c.policy, c.seed, n) for n in args.sizes or chosen["sizes"] for c in cells]
-    cells.sort(key=lambda c: (c.policy != "GPPN", -c.budget, c.seed))  # the slowest first: the workers end together
-    run_grid(cells, train_cell, table=TABLE, kind="planning", config=config, out=args.out, workers=args.workers)
+    for kernel in args.kernels:  # one config, so one table section, per kernel
+        config = dataclasses.asdict(Config(**changes, kernel=kernel))
+        label = f"mazes{config['size']}-{config['kernel']}-{config['generator']}"
+        cells = grid([label], args.models, args.seeds or chosen["seeds"], 0)
+        cells = [Cell(c.env_id, c.policy, c.seed, n) for n in args.sizes or chosen["sizes"] for c in cells]
+        cells.sort(key=lambda c: (c.policy != "GPPN", -c.budget, c.seed))  # the slowest first: the workers end together
+        run_grid(cells, train_cell, table=TABLE, kind="planning", config=config, out=args.out, workers=args.workers)
 
 
 if __name__ == "__main__":

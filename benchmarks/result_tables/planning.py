@@ -49,6 +49,10 @@ Runs = list[dict[str, Any]]
 Interval = tuple[float, float, float]
 
 
+#: The kernels in the order the tables list them.
+KERNEL_ORDER = ("news", "moore", "diffdrive")
+
+
 def _thesis(n_train: int, model: str, kernel: str) -> tuple[int, tuple[float, float]] | None:
     """The thesis's row at the smallest N >= ``n_train`` (its smallest is 10k), with that N."""
     for n in sorted(THESIS_TABLE_3_4):
@@ -131,7 +135,13 @@ def build_planning(raw: Path, out: Path) -> list[Path]:
         cell = record["cell"]
         by_config[json.dumps(record["config"], sort_keys=True)][(cell["budget"], cell["policy"])].append(record)
     lines, csv_rows = [*_header(runs), "## Test scores by setting", ""], []
-    configs = sorted(by_config.items(), key=lambda item: (-json.loads(item[0])["epochs"], -max(n for n, _ in item[1])))
+
+    def order(item: tuple[str, dict[tuple[int, str], Runs]]) -> tuple[int, int, int]:
+        config = json.loads(item[0])
+        return -config["epochs"], -max(n for n, _ in item[1]), KERNEL_ORDER.index(config["kernel"])
+
+    configs = sorted(by_config.items(), key=order)
+    means_by_config = []
     for index, (key, by_cell) in enumerate(configs):
         config = json.loads(key)
         lines += [_config_line(config), ""]
@@ -139,4 +149,42 @@ def build_planning(raw: Path, out: Path) -> list[Path]:
             lines += [README_EXCERPT, ""]
         table, means = _rows(config, by_cell, csv_rows)
         lines += table + _verdicts(config, means)
+        means_by_config.append((config, means))
+    across = _kernel_verdicts(means_by_config)
+    if across:
+        lines += ["## Every kernel at one budget", "", *across, ""]
     return write_table(out, TABLE, lines, CSV_HEADER, csv_rows)
+
+
+def _kernel_verdicts(means_by_config: list[tuple[dict[str, Any], dict[tuple[int, str, str], Interval]]]) -> list[str]:
+    """The thesis's "GPPN >= VIN %Opt on every kernel", for the settings run on more than one kernel.
+
+    Configs that differ only in their kernel are one budget; at each N where both models ran on
+    each of its kernels, one verdict over the kernels.
+    """
+    budgets: dict[str, dict[str, dict[tuple[int, str, str], Interval]]] = defaultdict(dict)
+    for config, means in means_by_config:
+        rest = json.dumps({k: v for k, v in config.items() if k != "kernel"}, sort_keys=True)
+        budgets[rest][config["kernel"]] = means
+    lines = []
+    for rest, by_kernel in budgets.items():
+        if len(by_kernel) < 2:
+            continue
+        config = json.loads(rest)
+        kernels = sorted(by_kernel, key=KERNEL_ORDER.index)
+        for n_train in sorted(set.intersection(*({n for n, _, _ in means} for means in by_kernel.values()))):
+            pairs = []
+            for kernel in kernels:
+                gppn, vin = (by_kernel[kernel].get((n_train, model, "percent_optimal")) for model in ("GPPN", "VIN"))
+                pairs.append((kernel, gppn, vin))
+            if any(gppn is None or vin is None for _, gppn, vin in pairs):
+                continue
+            held = sum(gppn[0] >= vin[0] for _, gppn, vin in pairs)  # type: ignore[index]
+            scores = "; ".join(f"{kernel} {gppn[0]:.1f} vs {vin[0]:.1f}" for kernel, gppn, vin in pairs)  # type: ignore[index]
+            verdict = "met" if held == len(pairs) else "NOT MET"
+            setting = f"{config['size']}x{config['size']}, K = {config['iterations']}, F = {config['kernel_size']}"
+            lines.append(
+                f"- Target: GPPN >= VIN test %Opt on every kernel ({setting}, {config['epochs']} epochs, N = {n_train:,}): "
+                f"{scores}; {held} of {len(pairs)}, **{verdict}**."
+            )
+    return lines

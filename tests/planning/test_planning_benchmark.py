@@ -12,7 +12,7 @@ from benchmark_scripts import load_benchmark  # tests/ holds the loader of the s
 
 planning = load_benchmark("planning")
 regenerate = load_benchmark("regenerate")
-from result_tables.planning import THESIS_TABLE_3_4, _verdicts  # noqa: E402  (on sys.path once the scripts load)
+from result_tables.planning import THESIS_TABLE_3_4, _kernel_verdicts, _verdicts  # noqa: E402  (on sys.path once the scripts load)
 
 TINY = [
     "--sizes",
@@ -66,3 +66,32 @@ def test_quick_and_full_exclude_each_other_and_full_is_in_the_help(capsys: pytes
     with pytest.raises(SystemExit) as both:
         planning.main(["--quick", "--full"])
     assert both.value.code == 2
+
+
+def test_every_kernel_gets_a_section_and_one_verdict_over_the_kernels(tmp_path: Path) -> None:
+    from sb3_memory.planning.kernels import KERNELS
+
+    assert sorted(planning.KERNEL_NAMES) == sorted(KERNELS)
+    raw = tmp_path / "raw" / "planning"
+    planning.main([*TINY, "--kernels", "news", "diffdrive", "--workers", "1", "--out", str(raw)])
+    regenerate.regenerate(tmp_path / "raw", tmp_path / "table", ["planning"])
+    table = (tmp_path / "table" / "planning.md").read_text()
+    sections = ("### 15x15 news mazes", "### 15x15 diffdrive mazes", "## Every kernel at one budget")
+    assert [table.index(section) for section in sections] == sorted(table.index(section) for section in sections)
+    assert "Target: GPPN >= VIN test %Opt on every kernel (15x15, K = 2, F = 3, 1 epochs, N = 8): news " in table
+    assert "; diffdrive " in table and " of 2, **" in table
+
+
+def test_the_kernel_verdict_needs_gppn_ahead_on_every_kernel() -> None:
+    config = {"size": 15, "iterations": 5, "kernel_size": 3, "epochs": 10}
+
+    def means(gppn: float, vin: float) -> dict[tuple[int, str, str], tuple[float, float, float]]:
+        return {(500, "GPPN", "percent_optimal"): (gppn, gppn, gppn), (500, "VIN", "percent_optimal"): (vin, vin, vin)}
+
+    ahead = [({**config, "kernel": "news"}, means(60, 50)), ({**config, "kernel": "moore"}, means(70, 65))]
+    assert _kernel_verdicts(ahead)[0].endswith("news 60.0 vs 50.0; moore 70.0 vs 65.0; 2 of 2, **met**.")
+    behind = [*ahead, ({**config, "kernel": "diffdrive"}, means(40, 45))]
+    assert _kernel_verdicts(behind)[0].endswith("diffdrive 40.0 vs 45.0; 2 of 3, **NOT MET**.")
+    assert _kernel_verdicts(ahead[:1]) == []  # one kernel: nothing to judge across kernels
+    other_budget = [ahead[0], ({**config, "epochs": 20, "kernel": "moore"}, means(70, 65))]
+    assert _kernel_verdicts(other_budget) == []  # different budgets are not compared
