@@ -18,6 +18,8 @@ policy being the learner as the Learner Runner saw the batch (``pi_prox``):
 * value targets and advantages are V-trace's (Espeholt et al. 2018) with ``rho_t = min(rho_bar,
   pi_prox / mu)`` and ``c_t = lambda min(c_bar, pi_prox / mu)``: ``v_t`` corrects the n-step return
   for the actor's actions, and the advantage of the taken action is ``r_t + gamma v_{t+1} - V(x_t)``;
+  they run over each actor's whole trajectory of ``T_U`` steps, not over each ``seq_len`` chunk
+  (the learner chains the chunks, :meth:`~sb3_memory.distill.processes.Learner.targets`);
 * the surrogate is ``rho_t min(r A, clip(r, 1 - eps, 1 + eps) A)`` with ``r = pi_theta / pi_prox``:
   the clip keeps each update proximal to ``pi_prox``, however far the actor is from the learner,
   and the truncated weight ``rho_t`` corrects for the actor having sampled the action.
@@ -122,6 +124,7 @@ def vtrace(
     lam: float = 1.0,
     rho_bar: float = 1.0,
     c_bar: float = 1.0,
+    last_correction: th.Tensor | None = None,
 ) -> VTrace:
     """V-trace (Espeholt et al. 2018, eq. 1) over time-major ``[T, N]`` trajectories.
 
@@ -134,6 +137,8 @@ def vtrace(
     :param lam: the ``lambda`` of ``c_t = lambda min(c_bar, pi / mu)``.
     :param rho_bar: truncation of the weights of the temporal differences.
     :param c_bar: truncation of the traces.
+    :param last_correction: ``[N]``, ``v_T - V(x_T)`` of the step after the last, where the
+        trajectory goes on (a chunk continued by the next one); None: zeros (bootstrap with ``V``).
     """
     with th.no_grad():
         ratio = log_rho.exp()
@@ -141,7 +146,9 @@ def vtrace(
         c = lam * ratio.clamp(max=c_bar)
         discount = gamma * (1.0 - next_episode_starts)
         deltas = rho * (rewards + discount * values[1:] - values[:-1])
-        correction = th.zeros_like(values)  # v_t - V(x_t); zero after the last step
+        correction = th.zeros_like(values)  # v_t - V(x_t); after the last step: given, or zero
+        if last_correction is not None:
+            correction[-1] = last_correction
         for t in reversed(range(rewards.shape[0])):
             correction[t] = deltas[t] + discount[t] * c[t] * correction[t + 1]
         targets = values + correction

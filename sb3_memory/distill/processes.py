@@ -245,6 +245,9 @@ class ChunkedBatch:
     :param next_episode_starts: ``[L, C]``, the episode starts of the next step.
     :param actor_states: the actor's states at the chunk starts (batch ``C``).
     :param learner_states: the learner's states at the chunk starts (batch ``C``).
+    :param next_chunk: ``[C]`` long, the chunk of this batch that continues each chunk (the same
+        env's next ``L`` steps), -1 where none does: V-trace runs along these chains, so that its
+        returns are cut at the end of a segment and not at every chunk end.
     :param n_steps: the real env steps of the batch.
     """
 
@@ -261,6 +264,7 @@ class ChunkedBatch:
     next_episode_starts: th.Tensor
     actor_states: MemoryStates
     learner_states: MemoryStates
+    next_chunk: th.Tensor
     n_steps: int
 
     @property
@@ -268,12 +272,16 @@ class ChunkedBatch:
         return int(self.rewards.shape[1])
 
     def select(self, index: th.Tensor) -> ChunkedBatch:
-        """The chunks at ``index`` (a 1-d tensor of chunk numbers)."""
+        """The chunks at ``index`` (a 1-d tensor of chunk numbers); a successor not selected becomes -1."""
         fields = {}
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
             if field.name in ("actor_states", "learner_states"):
                 value = MemoryStates(*(index_state(part, index) for part in value))
+            elif field.name == "next_chunk":
+                position = th.full((self.n_chunks + 1,), -1, dtype=th.long)  # the last entry: "none" (-1)
+                position[index] = th.arange(index.numel())
+                value = position[value[index]]
             elif field.name != "n_steps":
                 value = map_state(lambda x: x[:, index], value)
             fields[field.name] = value
@@ -288,6 +296,9 @@ def concatenate(batches: list[ChunkedBatch]) -> ChunkedBatch:
         values = [getattr(batch, field.name) for batch in batches]
         if field.name in ("actor_states", "learner_states"):
             fields[field.name] = MemoryStates(*(cat_states([v[i] for v in values]) for i in range(2)))
+        elif field.name == "next_chunk":
+            offsets = np.cumsum([0] + [batch.n_chunks for batch in batches[:-1]])
+            fields[field.name] = th.cat([th.where(v >= 0, v + int(o), v) for v, o in zip(values, offsets, strict=True)])
         elif field.name == "n_steps":
             fields[field.name] = sum(values)
         else:
@@ -355,8 +366,21 @@ class LearnerRunner:
             learner_states=MemoryStates(
                 *(map_state(lambda x: x.cpu(), cat_states([s[i] for s in chunk_states])) for i in range(2))
             ),
+            # Chunk k N + n goes on in chunk (k + 1) N + n; the last chunks of the segment end the chains.
+            next_chunk=th.cat([th.arange(n_envs, n_time // self.seq_len * n_envs), th.full((n_envs,), -1, dtype=th.long)]),
             n_steps=segment.n_steps,
         )
+
+
+def chain_depths(next_chunk: th.Tensor) -> th.Tensor:
+    """``[C]``: how many chunks follow each chunk along ``next_chunk`` (0 for the last of a chain)."""
+    depth = th.zeros_like(next_chunk)
+    for _ in range(next_chunk.numel()):
+        deeper = th.where(next_chunk >= 0, depth[next_chunk.clamp(min=0)] + 1, th.zeros_like(depth))
+        if th.equal(deeper, depth):
+            break
+        depth = deeper
+    return depth
 
 
 @dataclasses.dataclass(frozen=True)
@@ -421,19 +445,37 @@ class Learner:
         )
 
     def targets(self, batch: ChunkedBatch) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-        """V-trace values, advantages and weights ``[L, C]`` of a batch."""
+        """V-trace values, advantages and weights ``[L, C]`` of a batch, along its chains of chunks.
+
+        V-trace runs backward from the last chunk of each chain (``batch.next_chunk``) to the
+        first, each chunk taking the correction ``v - V`` at the first step of its successor, so
+        that a return is cut only where the segment ends. Cutting it at every chunk end (the value
+        bootstrapped after ``seq_len`` steps) starves a sparse-reward task of its signal while the
+        value knows nothing: on I-Maze the learner then learned at a fraction of MemoryPPO's speed.
+        """
         s = self.settings
-        result = vtrace(
-            log_rho=batch.learner_log_prob - batch.behaviour_log_prob,
-            rewards=batch.rewards,
-            values=th.cat([batch.learner_values, batch.next_values[-1:]]),
-            next_episode_starts=batch.next_episode_starts,
-            gamma=s.gamma,
-            lam=s.vtrace_lambda,
-            rho_bar=s.rho_bar,
-            c_bar=s.c_bar,
-        )
-        return result.values, result.advantages, result.rho
+        values = th.cat([batch.learner_values, batch.next_values[-1:]])
+        log_rho = batch.learner_log_prob - batch.behaviour_log_prob
+        value_targets, advantages, rho = (th.zeros_like(batch.rewards) for _ in range(3))
+        first_correction = th.zeros(batch.n_chunks)  # v - V at the first step of each chunk done
+        depth = chain_depths(batch.next_chunk)
+        for level in range(int(depth.max()) + 1 if batch.n_chunks else 0):
+            index = th.nonzero(depth == level).flatten()
+            successor = batch.next_chunk[index]
+            result = vtrace(
+                log_rho=log_rho[:, index],
+                rewards=batch.rewards[:, index],
+                values=values[:, index],
+                next_episode_starts=batch.next_episode_starts[:, index],
+                gamma=s.gamma,
+                lam=s.vtrace_lambda,
+                rho_bar=s.rho_bar,
+                c_bar=s.c_bar,
+                last_correction=th.where(successor >= 0, first_correction[successor.clamp(min=0)], 0.0),
+            )
+            value_targets[:, index], advantages[:, index], rho[:, index] = result
+            first_correction[index] = result.values[0] - values[0, index]
+        return value_targets, advantages, rho
 
     def update(self, batch: ChunkedBatch, on_step: Callable[[], None] | None = None) -> dict[str, float]:
         """``n_epochs`` passes of minibatch updates over ``batch``; the means of the loss terms.

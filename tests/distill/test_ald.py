@@ -13,7 +13,17 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_memory import ActorLearnerDistillation
-from sb3_memory.distill.processes import ActorProcess, Distiller, Learner, LearnerRunner, Replay, flat_actions, policy_outputs
+from sb3_memory.distill.losses import vtrace
+from sb3_memory.distill.processes import (
+    ActorProcess,
+    Distiller,
+    Learner,
+    LearnerRunner,
+    Replay,
+    concatenate,
+    flat_actions,
+    policy_outputs,
+)
 from sb3_memory.envs import CueRecall
 from sb3_memory.memory import GTrXLMemory, LSTMMemory
 from sb3_memory.memory.base import map_state
@@ -84,6 +94,48 @@ def test_learner_replay_consistency() -> None:
     log_prob = distribution.log_prob(flat_actions(batch.actions, model.action_space))
     assert th.allclose(log_prob, flat(batch.learner_log_prob), atol=1e-5)
     assert th.allclose(values, flat(batch.learner_values), atol=1e-5)
+
+
+def test_the_learner_vtrace_runs_over_whole_segments_not_chunks() -> None:
+    """V-trace's returns go on across chunk ends (on I-Maze, cutting them at every 64-step chunk
+    left the learner, acting on-policy, at 0.06 success at 60k env steps, MemoryPPO's GTrXL at 0.40)."""
+    model = make_model(n_steps=32, seq_len=8, seed=1)
+    with th.no_grad():  # a learner whose values are far from its returns: the corrections matter
+        for parameter in model.learner.parameters():
+            parameter.add_(0.3 * th.randn_like(parameter))
+    actor = ActorProcess(copy.deepcopy(model.policy), model.env, stream=0, gamma=model.gamma)
+    runner = LearnerRunner(copy.deepcopy(model.learner), model.seq_len)
+    segments = [actor.collect(model.n_steps, model.seq_len) for _ in range(2)]
+    # Two segments side by side, as the Ray learner runner hands them on, and shuffled chunks.
+    batch = concatenate([runner.run(segment) for segment in segments])
+    learner = Learner(model.learner, model.learner_settings)
+    shuffle = th.randperm(batch.n_chunks, generator=th.Generator().manual_seed(0))
+    values, advantages, _ = (x[:, th.argsort(shuffle)] for x in learner.targets(batch.select(shuffle)))
+    n_envs, n_chunks = model.n_envs, model.n_steps // model.seq_len
+    settings = learner.settings
+    for i, segment in enumerate(segments):
+        chunks = batch.select(th.arange(i * n_chunks * n_envs, (i + 1) * n_chunks * n_envs))
+        uncut = lambda x: x.reshape(model.seq_len, n_chunks, n_envs).transpose(0, 1).reshape(-1, n_envs)  # noqa: E731
+        whole = vtrace(
+            log_rho=uncut(chunks.learner_log_prob - chunks.behaviour_log_prob),
+            rewards=segment.rewards,
+            values=th.cat([uncut(chunks.learner_values), uncut(chunks.next_values)[-1:]]),
+            next_episode_starts=segment.episode_starts[1:],
+            gamma=settings.gamma,
+            lam=settings.vtrace_lambda,
+        )
+        columns = slice(i * n_chunks * n_envs, (i + 1) * n_chunks * n_envs)
+        assert th.allclose(uncut(values[:, columns]), whole.values, atol=1e-5)
+        assert th.allclose(uncut(advantages[:, columns]), whole.advantages, atol=1e-5)
+
+
+def test_select_and_concatenate_keep_the_chains_of_chunks() -> None:
+    model = make_model(n_steps=24, seq_len=8)  # 3 chunks per env, 3 envs
+    _, batch = first_batch(model)
+    assert batch.next_chunk.tolist() == [3, 4, 5, 6, 7, 8, -1, -1, -1]
+    assert concatenate([batch, batch]).next_chunk.tolist() == [3, 4, 5, 6, 7, 8, -1, -1, -1, 12, 13, 14, 15, 16, 17, -1, -1, -1]
+    # 5 goes on in 8 (now at position 3), 0 in 3 (position 2); 3's successor 6 is not selected.
+    assert batch.select(th.tensor([5, 0, 3, 8])).next_chunk.tolist() == [3, 2, -1, -1]
 
 
 def test_the_learner_runner_carries_the_learner_memory_between_segments() -> None:

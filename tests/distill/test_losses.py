@@ -97,6 +97,26 @@ def test_on_policy_vtrace_targets_are_the_gae_returns() -> None:
     assert th.allclose(result.values, gae + values[:-1], atol=1e-5)
 
 
+def test_vtrace_of_two_halves_chained_by_the_last_correction_is_vtrace_of_the_whole() -> None:
+    generator = th.Generator().manual_seed(1)
+    log_rho = th.randn(20, 3, generator=generator)
+    rewards, values = th.rand(20, 3, generator=generator), th.rand(21, 3, generator=generator)
+    ends = (th.rand(20, 3, generator=generator) < 0.1).float()
+    options = dict(gamma=0.99, lam=0.95)
+    whole = vtrace(log_rho=log_rho, rewards=rewards, values=values, next_episode_starts=ends, **options)
+    second = vtrace(log_rho=log_rho[10:], rewards=rewards[10:], values=values[10:], next_episode_starts=ends[10:], **options)
+    first = vtrace(
+        log_rho=log_rho[:10],
+        rewards=rewards[:10],
+        values=values[:11],
+        next_episode_starts=ends[:10],
+        last_correction=second.values[0] - values[10],
+        **options,
+    )
+    assert th.allclose(th.cat([first.values, second.values]), whole.values, atol=1e-5)
+    assert th.allclose(th.cat([first.advantages, second.advantages]), whole.advantages, atol=1e-5)
+
+
 def test_corrected_ppo_is_ppo_when_the_actor_is_the_learner() -> None:
     generator = th.Generator().manual_seed(1)
     log_prob = th.randn(8, generator=generator, requires_grad=True)
