@@ -125,3 +125,31 @@ def test_one_update_of_a_goal_task_records_curves_and_coverage(task: str, policy
     coverage = metrics["coverage"]
     assert sum(coverage["sampled"]) == 3 * coverage["meta_episodes"] > 0
     assert 0 <= sum(coverage["reached"]) <= sum(coverage["sampled"])
+
+
+def _means(**finals: tuple[float, ...]) -> dict[str, tuple[tuple[float, float, float], list[float]]]:
+    """Per model, (mean, low, high) and the per-seed finals, the interval being the seeds' range."""
+    return {name: ((float(np.mean(seeds)), min(seeds), max(seeds)), list(seeds)) for name, seeds in finals.items()}
+
+
+def test_table_5_2_verdicts_judge_each_ablation_against_cemrl_max() -> None:
+    means = _means(
+        **{
+            "CEMRL-max": (50.0, 55.0, 60.0),
+            "CEMRL-max-nodiv": (0.0, 0.0, 1.0),
+            "CEMRL-max+stdev": (45.0, 52.0, 58.0),
+            "CEMRL-zero": (70.0, 75.0, 80.0),
+        }
+    )
+    lines = table._ablation_verdicts(means)
+    assert len(lines) == 3
+    assert "without the divergence loss CEMRL-max fails" in lines[0] and lines[0].endswith("**held**.")
+    assert "CEMRL-max+stdev at or below" in lines[1] and "**held in the mean, the 95% intervals overlap**" in lines[1]
+    assert "CEMRL-zero at or below" in lines[2] and "**not held (above in the mean, separated intervals)**" in lines[2]
+    # A divergence-free run that learns as well is the thesis's direction refuted, and two seeds judge nothing.
+    assert table._ablation_verdicts(_means(**{"CEMRL-max": (50.0, 55.0, 60.0), "CEMRL-max-nodiv": (52.0, 56.0, 61.0)}))[
+        0
+    ].endswith("**not held**.")
+    two_seeds = table._ablation_verdicts(_means(**{"CEMRL-max": (50.0, 55.0), "CEMRL-zero": (0.0, 1.0)}))
+    assert two_seeds[0].endswith("**not judged: fewer than 3 seeds**.")
+    assert table._ablation_verdicts(_means(**{"CEMRL-zero": (1.0, 2.0, 3.0)})) == []  # nothing to compare with

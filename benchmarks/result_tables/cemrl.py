@@ -490,4 +490,34 @@ def _verdicts(means: dict[str, tuple[tuple[float, float, float], list[float]]]) 
     if rl2 is not None:
         collapsed = rl2[0][0] < 5
         lines.append(f"- Target: RL² collapses (final success < 5%): {rl2[0][0]:.1f}%, **{'met' if collapsed else 'NOT MET'}**.")
+    return lines + _ablation_verdicts(means)
+
+
+def _ablation_verdicts(means: dict[str, tuple[tuple[float, float, float], list[float]]]) -> list[str]:
+    """Table 5.2's directions against CEMRL-max: without the divergence loss CEMRL fails (thesis: 4.67%
+    against 100%), and the other schemes come at or below it (thesis: max+stdev 99%, zero 92%)."""
+    cemrl, lines = means.get("CEMRL-max"), []
+    for name in ("CEMRL-max-nodiv", "CEMRL-max+stdev", "CEMRL-zero"):
+        other = means.get(name)
+        if cemrl is None or other is None:
+            continue
+        (mean, low, high), (best_mean, best_low, best_high) = other[0], cemrl[0]
+        separated_below, separated_above = high < best_low, low > best_high
+        if min(len(other[1]), len(cemrl[1])) < 3:
+            verdict = "not judged: fewer than 3 seeds"
+        elif name == "CEMRL-max-nodiv":
+            verdict = "held" if separated_below else "not held"
+        elif separated_below:
+            verdict = "held (below, separated intervals)"
+        elif mean <= best_mean:
+            verdict = "held in the mean, the 95% intervals overlap"
+        else:
+            verdict = f"not held (above in the mean, {'separated intervals' if separated_above else 'the 95% intervals overlap'})"
+        claim = (
+            "without the divergence loss CEMRL-max fails (below it with separated 95% intervals)"
+            if name == "CEMRL-max-nodiv"
+            else f"{name} at or below CEMRL-max (the thesis's order)"
+        )
+        scores = f"{mean:.1f} [{low:.1f}, {high:.1f}] vs CEMRL-max {best_mean:.1f} [{best_low:.1f}, {best_high:.1f}]"
+        lines.append(f"- Table 5.2: {claim}: {scores}, **{verdict}**.")
     return lines
