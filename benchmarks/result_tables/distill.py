@@ -170,7 +170,15 @@ def _verdicts(by_method: dict[str, Runs], values: dict[str, dict[str, float]]) -
     """The issue's three targets, each met or not (or not judged where a method is missing)."""
     needed = {"ALD", "LSTM", "GTrXL"}
     if not needed <= set(by_method):
-        return [f"Targets not judged: the section lacks {sorted(needed - set(by_method))}."]
+        missing = sorted(needed - set(by_method))
+        command = f"python benchmarks/distill.py --methods {' '.join(repr(m) if ' ' in m else m for m in missing)}"
+        line = f"Targets not judged: no runs of {', '.join(missing)} here (`{command}` runs them)."
+        if "ALD" in missing:
+            line += (
+                " ALD's runs from before its learner's V-trace ran along whole trajectories (it was cut at every"
+                " `seq_len` chunk, a bug fixed on 2026-12-23) were taken out of the raw records."
+            )
+        return [line]
     ald, lstm, gtrxl = (values[m] for m in ("ALD", "LSTM", "GTrXL"))
     wall_met = ald["wall_auc"] > lstm["wall_auc"] and ald["wall_auc"] > gtrxl["wall_auc"]
     _, ald_curve = _steps_curve(by_method["ALD"])
