@@ -16,6 +16,7 @@ Intervals come from rliable, plots from matplotlib (both in the ``dev`` extra).
 from __future__ import annotations
 
 import argparse
+import re
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
@@ -108,8 +109,8 @@ def update_readme(readme: Path, out: Path) -> bool:
             continue
         section = body.split(README_EXCERPT, 1)[1].split(README_EXCERPT_END, 1)[0].strip()
         relative = table.resolve().relative_to(readme.resolve().parent)
-        # A table's plot is linked next to the table; from the README it lies in the table's folder.
-        section = section.replace(f"]({name}.png)", f"]({relative.parent / (name + '.png')})")
+        # A table's plots are linked next to the table; from the README they lie in the table's folder.
+        section = re.sub(r"\]\(([\w.-]+\.png)\)", rf"]({relative.parent.as_posix()}/\1)", section)
         snippet = (
             f"{section}\n\nThe whole table, with its setting and machine: [`{relative}`]({relative}), regenerated from raw runs."
         )

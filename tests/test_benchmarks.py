@@ -162,6 +162,18 @@ def test_tables_built_elsewhere_leave_the_readme_alone(tmp_path: Path) -> None:
     assert regenerate.README.read_text() == readme  # the fixture's excerpt did not replace the real one
 
 
+def test_every_plot_of_an_excerpt_is_linked_from_the_tables_folder(tmp_path: Path) -> None:
+    """Not only ``NAME.png``: the cemrl excerpt's other plots broke when only that one was relinked."""
+    out = tmp_path / "results"
+    out.mkdir()
+    (out / "ppo_throughput.md").write_text("# t\n\n<!-- readme excerpt -->\n![a](ppo_throughput.png) ![b](other_plot-2.png)\n")
+    readme = tmp_path / "README.md"
+    readme.write_text("<!-- table:ppo_throughput -->\n<!-- /table:ppo_throughput -->\n")
+    regenerate.update_readme(readme, out)
+    text = readme.read_text()
+    assert "![a](results/ppo_throughput.png)" in text and "![b](results/other_plot-2.png)" in text
+
+
 def test_readme_excerpt_stops_at_its_end_marker(tmp_path: Path) -> None:
     out = tmp_path / "results"
     out.mkdir()

@@ -11,6 +11,7 @@ import numpy as np
 
 from result_tables import (
     README_EXCERPT,
+    README_EXCERPT_END,
     bootstrap_text,
     distinct,
     generated_line,
@@ -193,7 +194,7 @@ def build_cemrl(raw: Path, out: Path) -> list[Path]:
         if (config["n_doors"], config["n_explore"]) == (10, 9):
             lines += [*_verdicts(means), ""]
         if first:
-            lines += [f"![learning curves]({TABLE}.png)", ""]
+            lines += [f"![learning curves]({TABLE}.png)", "", README_EXCERPT_END, ""]
         first = False
     pictures = [] if first else [out / f"{TABLE}.png"]
     if goal_configs:
@@ -478,7 +479,7 @@ def _verdicts(means: dict[str, tuple[tuple[float, float, float], list[float]]]) 
         lines.append(
             f"- Target: CEMRL (Max-Until-Exploit) >= 95% final exploit success in every seed: seeds "
             f"{', '.join(f'{v:.1f}' for v in cemrl[1])}%, **{'met' if every else 'NOT MET'}** (the scheme's optimum "
-            f"has {_scheme_best('max')[1]:.0f}% exploit success; see above)."
+            f"has {_scheme_best('max')[1]:.0f}% exploit success, derived in the header of the table)."
         )
     if cemrl is not None and erl2 is not None:
         above = cemrl[0][0] > erl2[0][0] and cemrl[0][1] > erl2[0][2]
