@@ -111,7 +111,7 @@ class IMaze(TaskEnv[Any, np.int64]):
     **Reward and ends**: 1 and ``terminated`` on entering the goal; 0 and ``terminated`` on entering
     the other bottom corner; ``shaping_reward`` on first entering each central-column cell
     (including the junctions with the top and bottom rows) in an episode; ``truncated`` after
-    ``horizon`` steps.
+    ``horizon`` steps (``terminated`` with ``timeout_terminates=True``).
 
     **info** (every step and at reset): ``"success"`` and ``"is_success"`` (the goal was entered), ``"goal_reached"``
     (either bottom corner was entered: success rate 0.5 with this True means goals are reached
@@ -131,6 +131,11 @@ class IMaze(TaskEnv[Any, np.int64]):
     :param start_heading: heading at the start (0 north, 1 east, 2 south, 3 west); None draws it
         uniformly at every reset.
     :param position_signals: add the position-signal keys to the observation.
+    :param timeout_terminates: end the episode at the horizon with ``terminated`` instead of
+        ``truncated``. The thesis's I-Maze episode "ends without a reward" at its horizon H, a true
+        end of the episode (its agents do not bootstrap there); SB3 bootstraps a truncated episode
+        with the value of its last observation, which makes running out the clock worth about as
+        much as entering a corner.
     :param render_mode: None or ``"rgb_array"``.
     :param split: ``"train"`` or ``"test"`` (the same two tasks, see above).
     :param resample_task: draw a new indicator colour at every reset.
@@ -153,6 +158,7 @@ class IMaze(TaskEnv[Any, np.int64]):
         shaping_reward: float | None = None,
         start_heading: int | None = None,
         position_signals: bool = False,
+        timeout_terminates: bool = False,
         render_mode: str | None = None,
         split: str = "train",
         resample_task: bool = True,
@@ -178,6 +184,7 @@ class IMaze(TaskEnv[Any, np.int64]):
         self.shaping_reward = float(shaping_reward)
         self.start_heading = start_heading
         self.position_signals = bool(position_signals)
+        self.timeout_terminates = bool(timeout_terminates)
 
         self._walls = imaze_walls(size)
         self._views, self._sees_indicator = _view_tables(size)
@@ -246,8 +253,10 @@ class IMaze(TaskEnv[Any, np.int64]):
                 reward += float(self._success)
         if self._sees_indicator[self._row, self._col, self._heading]:
             self._indicator_seen = True
-        truncated = not terminated and self._t >= self.horizon
-        return self._observation(ego), reward, terminated, truncated, self._with_is_success(self._info())
+        timeout = not terminated and self._t >= self.horizon
+        if timeout and self.timeout_terminates:
+            terminated, timeout = True, False
+        return self._observation(ego), reward, terminated, timeout, self._with_is_success(self._info())
 
     # -- rendering -----------------------------------------------------------------------------------
 

@@ -99,6 +99,15 @@ def test_horizon_truncates() -> None:
     assert [env.step(NOOP)[3] for _ in range(5)] == [False] * 4 + [True]
 
 
+def test_timeout_terminates_ends_the_episode_at_the_horizon_without_truncation() -> None:
+    """The thesis's horizon ends the episode (no bootstrap): ``terminated``, not ``truncated``, with no reward."""
+    env = IMaze(horizon=5, timeout_terminates=True)
+    env.reset(seed=0)
+    steps = [env.step(NOOP) for _ in range(5)]
+    assert [(terminated, truncated) for _, _, terminated, truncated, _ in steps] == [(False, False)] * 4 + [(True, False)]
+    assert [reward for _, reward, *_ in steps] == [0.0] * 5 and not steps[-1][4]["success"]
+
+
 def test_shaping_once_per_central_cell_on_15() -> None:
     env = IMaze(size=15, start_heading=EAST)
     assert env.shaping_reward == 0.01 and IMaze().shaping_reward == 0.0
