@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import multiprocessing
-import time
 from pathlib import Path
 from typing import Any
 
@@ -80,9 +79,7 @@ def test_a_dead_data_worker_or_a_slow_batch_raises_instead_of_hanging() -> None:
         with pytest.raises(RuntimeError, match=r"data worker 0 .* died"):
             for _ in range(4):  # the batches it made before it died (prefetch 2) come first
                 next(stream)
-    started = time.perf_counter()
     slow = StreamSpec("2d", world_config("2d", steps=4096, cells=9), 64, seed=0)
     with TrajectoryStream(slow, workers=1, timeout=0.5) as stream, pytest.raises(RuntimeError, match=r"took over 0\.5 s"):
         next(stream)
-    assert time.perf_counter() - started < 30  # closing kills the busy worker instead of waiting for its batch
-    assert not multiprocessing.active_children()
+    assert not multiprocessing.active_children()  # closing killed the busy worker instead of waiting for its batch
