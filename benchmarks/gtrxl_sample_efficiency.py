@@ -87,9 +87,12 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
     import sb3_memory.envs  # noqa: F401  (registers the ids)
 
     norm_obs = bool(config.get("norm_obs", False))  # only in the configs of --setting "VecNormalize obs"
-    settings = Config(**{k: v for k, v in config.items() if k != "norm_obs"})
+    # Only the configs of the decided grid name the env options (older records used ENVS'); being in the
+    # config, they keep a record of one ending of I-Maze from counting as done for the other.
+    env_kwargs = config.get("env_kwargs", ENVS[cell.env_id])
+    settings = Config(**{k: v for k, v in config.items() if k not in ("norm_obs", "env_kwargs")})
     policy, policy_kwargs = POLICIES[cell.policy]
-    env = make_vec_env(cell.env_id, n_envs=settings.n_envs, seed=cell.seed, env_kwargs=ENVS[cell.env_id])
+    env = make_vec_env(cell.env_id, n_envs=settings.n_envs, seed=cell.seed, env_kwargs=env_kwargs)
     if norm_obs:
         from stable_baselines3.common.vec_env import VecNormalize
 
@@ -106,7 +109,7 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
         "success": curve.success,
         "episodes": curve.episodes,
         "fps": model.num_timesteps / seconds,
-        "env_kwargs": ENVS[cell.env_id],
+        "env_kwargs": env_kwargs,
         "policy_name": policy,
         "policy_kwargs": policy_kwargs,
     }
@@ -114,6 +117,12 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
 
 #: Seeds of the grid under a decided setting (issue 15, item 2: at least 10 per memory).
 DECIDED_SEEDS = list(range(10))
+#: The I-Maze of the decided grid ends as the thesis's does: at the horizon the episode is over, without
+#: reward (``terminated``), instead of a truncation that PPO bootstraps from the value. Probes at the
+#: "VecNormalize obs" setting, 300k steps: LSTM seed 1 1.00 (truncated: 0.00), GTrXL (Output) seed 0 0.48
+#: (0.00), GRU seeds 0 and 1 0.00 (0.00); every failed truncated run had collapsed to 0 success after its
+#: first window. The env's default stays gymnasium's convention (a time limit truncates).
+DECIDED_ENV_KWARGS = {"timeout_terminates": True}
 
 
 def decided_grid(args: argparse.Namespace, config: dict[str, Any]) -> list[Cell]:
@@ -133,6 +142,7 @@ def decided_grid(args: argparse.Namespace, config: dict[str, Any]) -> list[Cell]
         raise SystemExit(f"--setting {args.setting!r} changes {sorted(unknown)}, which this table's runs do not have")
     config.update(changes)
     config["seq_len"] = min(config["seq_len"], config["n_steps"])
+    config["env_kwargs"] = dict(DECIDED_ENV_KWARGS)
     seeds = args.seeds or DECIDED_SEEDS
     return [Cell(IMAZE, policy, seed, STUDY_BUDGETS[IMAZE]) for seed in seeds for policy in args.policies]
 
@@ -150,7 +160,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         "--setting",
         default=None,
         help="a setting of the exploration study (its table picks one per task), applied to every memory: e.g. "
-        "'n_envs 8'; with it the I-Maze grid of issue 15 runs: seeds 0-9 seed by seed, the study's I-Maze budget",
+        "'n_envs 8'; with it the I-Maze grid of issue 15 runs: seeds 0-9 seed by seed, the study's I-Maze budget, "
+        f"I-Maze with {DECIDED_ENV_KWARGS} (the thesis's ending at the horizon)",
     )
     parser.add_argument("--seeds", type=int, nargs="+", default=None, help="default 0 1 2 (--setting: 0-9)")
     parser.add_argument("--envs", nargs="+", default=list(ENVS), choices=list(ENVS))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import importlib
 import json
 import re
@@ -344,3 +346,23 @@ def test_gtrxl_table_adds_rliable_aggregates_from_four_seeds(tmp_path: Path) -> 
     assert "| LSTM | 4 | 0.500 [" in md  # IQM of 0, 0, 1, 1: the middle two
     # GTrXL runs (1, 1, 1, 0) against LSTM runs (0, 0, 1, 1): wins 8, ties 4 of 16 -> (8 + 2) / 16 = 0.625.
     assert "| GTrXL (GRU) | 4 | 1.000 [" in md and "| 0.62 [" in md
+
+
+def test_the_decided_imaze_grid_ends_at_the_horizon_and_keeps_apart_from_the_truncated_records(tmp_path: Path) -> None:
+    """``--setting`` runs the thesis's I-Maze ending (``terminated`` at the horizon); the option is in the config,
+    so a record of the truncating I-Maze under the same setting does not count as done."""
+    module = load_benchmark("gtrxl_sample_efficiency")
+    harness = load_benchmark("harness")
+    config = dataclasses.asdict(module.Config(window=512))
+    args = argparse.Namespace(setting="VecNormalize obs", seeds=[0], policies=["GRU"])
+    cells = module.decided_grid(args, config)
+    assert config["env_kwargs"] == {"timeout_terminates": True} and config["norm_obs"] is True
+    cell = dataclasses.replace(cells[0], budget=2_048)
+    config.update(n_envs=2, n_steps=64, batch_size=64, seq_len=16, n_epochs=1)
+    metrics = module.train_cell(cell, config)
+    assert metrics["env_kwargs"] == {"timeout_terminates": True}
+    folder = tmp_path / module.TABLE
+    harness.run_grid([cell], module.train_cell, table=module.TABLE, kind="learning", config=config, out=folder, workers=1)
+    truncated = {k: v for k, v in config.items() if k != "env_kwargs"}
+    assert harness.done_cells(folder, "learning", config) == {cell}
+    assert harness.done_cells(folder, "learning", truncated) == set()

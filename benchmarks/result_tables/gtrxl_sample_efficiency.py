@@ -236,7 +236,8 @@ def build_gtrxl_sample_efficiency(raw: Path, out: Path) -> list[Path]:
     """``gtrxl_sample_efficiency.md``, ``.csv`` and ``.png`` from ``raw/gtrxl_sample_efficiency/*.jsonl``.
 
     One section per config (a quick and a default budget are never mixed), the largest window
-    first; the README's excerpt starts in the first, and the plot shows it.
+    first and, within it, the decided grid (I-Maze ending at the horizon) first; the README's excerpt
+    starts in the first, and the plot shows it.
 
     :return: the files written.
     """
@@ -244,7 +245,8 @@ def build_gtrxl_sample_efficiency(raw: Path, out: Path) -> list[Path]:
     by_config: dict[str, dict[str, ByMemory]] = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
     for record in runs:
         by_config[json.dumps(record["config"], sort_keys=True)][record["cell"]["env_id"]][record["cell"]["policy"]].append(record)
-    configs = sorted(by_config, key=lambda key: -json.loads(key)["window"])
+    # The decided grid of issue 15 (the only configs that name the env options) first within a window size.
+    configs = sorted(by_config, key=lambda key: (-json.loads(key)["window"], "env_kwargs" not in json.loads(key)))
     lines, csv_rows = [*_header(runs), "## Learning curves by setting", ""], []
     for index, config_key in enumerate(configs):
         lines += _config_lines(json.loads(config_key), by_config[config_key])
