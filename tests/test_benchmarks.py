@@ -366,3 +366,18 @@ def test_the_decided_imaze_grid_ends_at_the_horizon_and_keeps_apart_from_the_tru
     truncated = {k: v for k, v in config.items() if k != "env_kwargs"}
     assert harness.done_cells(folder, "learning", config) == {cell}
     assert harness.done_cells(folder, "learning", truncated) == set()
+
+
+def test_distill_ablation_verdicts_follow_the_thesis_direction_of_each_ablation() -> None:
+    distill_tables = importlib.import_module("result_tables.distill")
+    values = {
+        "ALD": {"steps_auc": (0.30, 0.25, 0.35)},
+        "ALD (DpRL 4)": {"steps_auc": (0.50, 0.40, 0.60)},  # faster per step, as the thesis: held, separated
+        "ALD (no value distill.)": {"steps_auc": (0.32, 0.20, 0.40)},  # above ALD: the thesis says below
+    }
+    dprl, no_value = distill_tables.ablation_verdicts(values)
+    assert "Fig. 7.3" in dprl and "**held** (intervals separated)" in dprl
+    assert "Fig. 7.7" in no_value and "**not held** (intervals overlap" in no_value
+    values["ALD (DpRL 4)"]["steps_auc"] = (0.20, 0.15, 0.24)
+    assert "**not held** (intervals separated)" in distill_tables.ablation_verdicts(values)[0]
+    assert distill_tables.ablation_verdicts({"ALD (DpRL 4)": values["ALD (DpRL 4)"]}) == []  # no ALD: nothing to judge

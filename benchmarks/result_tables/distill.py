@@ -130,7 +130,7 @@ def _section(env_id: str, budget: int, by_method: dict[str, Runs], csv_rows: lis
         seconds = float(np.mean([r["metrics"]["seconds"] for r in runs]))
         actor_sps = float(np.mean([r["metrics"]["actor_steps_per_second"] for r in runs]))
         idle = float(np.mean([r["metrics"]["learner_idle_fraction"] for r in runs]))
-        values[method] = {"wall_auc": wall_auc[0], "actor_sps": actor_sps}
+        values[method] = {"wall_auc": wall_auc[0], "actor_sps": actor_sps, "steps_auc": steps_auc}
         rows.append(
             [
                 method,
@@ -162,7 +162,35 @@ def _section(env_id: str, budget: int, by_method: dict[str, Runs], csv_rows: lis
     lines = [f"### `{env_id}`, {budget:,} env steps per run, wall AUC over T = {horizon:,.0f} s", ""]
     header = ["method", "seeds", "final success", "steps AUC", "wall AUC", "run s", "actor steps/s", "learner idle", "thesis"]
     lines += markdown_table(header, rows, "lrrrrrrrl")
-    lines += ["", *_verdicts(by_method, values), ""]
+    lines += ["", *_verdicts(by_method, values), *ablation_verdicts(values), ""]
+    return lines
+
+
+#: The thesis's direction of each ablation against ALD (DpRL 1, value distillation on), in steps AUC:
+#: +1 the ablation learns faster per env step, -1 slower.
+ABLATIONS = {
+    "ALD (DpRL 4)": (+1, "a higher DpRL ratio learns faster per env step (Fig. 7.3)"),
+    "ALD (no value distill.)": (-1, "without value distillation ALD learns slower (Fig. 7.7 left)"),
+}
+
+
+def ablation_verdicts(values: dict[str, dict[str, Any]]) -> list[str]:
+    """Per ablation with runs here: the thesis's direction against ALD, held or not, and whether the intervals separate.
+
+    :param values: per method, ``steps_auc`` as ``(mean, low, high)``.
+    """
+    lines = []
+    for method, (sign, claim) in ABLATIONS.items():
+        if method not in values or "ALD" not in values:
+            continue
+        (mean, low, high), (ald, ald_low, ald_high) = values[method]["steps_auc"], values["ALD"]["steps_auc"]
+        held = sign * (mean - ald) > 0
+        separated = low > ald_high or high < ald_low
+        strength = "intervals separated" if separated else "intervals overlap: not decided by these seeds"
+        lines.append(
+            f"- Ablation, thesis: {claim}: steps AUC {mean:.3f} [{low:.3f}, {high:.3f}] vs ALD's {ald:.3f} "
+            f"[{ald_low:.3f}, {ald_high:.3f}], **{'held' if held else 'not held'}** ({strength})."
+        )
     return lines
 
 
