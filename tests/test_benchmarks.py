@@ -256,11 +256,16 @@ def test_steps_to_threshold() -> None:
         gtrxl_sample_efficiency.steps_to_threshold(steps, [0.1])  # a curve's steps and rates pair up
 
 
-def _imaze_verdict(tmp_path: Path, gtrxl_success: dict[int, list[float | None]] | None = None) -> str:
-    """The I-Maze target line of the table built from the fixture, with the GTrXL (GRU) I-Maze curves replaced."""
+def _imaze_verdict(
+    tmp_path: Path, gtrxl_success: dict[int, list[float | None]] | None = None, env_kwargs: dict[str, Any] | None = None
+) -> str:
+    """The I-Maze target line of the table built from the fixture, with the GTrXL (GRU) I-Maze curves replaced
+    (and ``env_kwargs`` in every config: the records of the decided grid)."""
     lines = (GTRXL_FIXTURE / "raw" / "gtrxl_sample_efficiency" / "fixture.jsonl").read_text().splitlines()
     records = [json.loads(line) for line in lines]
     for record in records:
+        if env_kwargs is not None:
+            record["config"]["env_kwargs"] = env_kwargs
         cell = record["cell"]
         if gtrxl_success and cell["env_id"] == "sb3_memory/IMaze-v0" and cell["policy"] == "GTrXL (GRU)":
             record["metrics"]["success"] = gtrxl_success[cell["seed"]]
@@ -276,6 +281,12 @@ def _imaze_verdict(tmp_path: Path, gtrxl_success: dict[int, list[float | None]] 
 def test_gtrxl_target_is_met_in_under_half_the_lstm_steps(tmp_path: Path) -> None:
     # The fixture: GTrXL (GRU) reaches 95% at 6,000 and 8,000 steps, the LSTM at 16,000 and 18,000.
     assert _imaze_verdict(tmp_path).endswith("ratio 0.41, **met**.")
+
+
+def test_the_decided_grid_is_judged_only_with_ten_seeds(tmp_path: Path) -> None:
+    # The fixture's 2 seeds per memory give a verdict in a first-round section, none in the decided grid's.
+    verdict = _imaze_verdict(tmp_path, env_kwargs={"timeout_terminates": True})
+    assert verdict == "Target: not judged yet (2 seed(s) of some memory; the verdict needs 10)."
 
 
 @pytest.mark.parametrize(

@@ -172,8 +172,11 @@ def _verdict(mean_steps: dict[str, tuple[float, bool]]) -> list[str]:
     ]
 
 
-def _env_section(env_id: str, by_memory: ByMemory, csv_rows: list[list[Any]]) -> list[str]:
-    """One env of a config: per memory its final success and steps to the threshold, against the LSTM's."""
+def _env_section(env_id: str, by_memory: ByMemory, csv_rows: list[list[Any]], min_seeds: int) -> list[str]:
+    """One env of a config: per memory its final success and steps to the threshold, against the LSTM's.
+
+    :param min_seeds: seeds every memory needs before the I-Maze target is judged.
+    """
     budget = distinct(r["cell"]["budget"] for group in by_memory.values() for r in group)
     env_kwargs = next(iter(by_memory.values()))[0]["metrics"]["env_kwargs"]
     options = f" with `{env_kwargs}`" if env_kwargs else ""
@@ -193,8 +196,8 @@ def _env_section(env_id: str, by_memory: ByMemory, csv_rows: list[list[Any]]) ->
     # The target is stated for I-Maze (the thesis's Fig. 7.1); other envs show the ratios only.
     if lstm is not None and "GTrXL (GRU)" in mean_steps and "IMaze" in env_id:
         fewest = min(len(group) for group in by_memory.values())
-        if fewest < VERDICT_MIN_SEEDS:
-            lines += [f"Target: not judged yet ({fewest} seed(s) of some memory; the verdict needs {VERDICT_MIN_SEEDS}).", ""]
+        if fewest < min_seeds:
+            lines += [f"Target: not judged yet ({fewest} seed(s) of some memory; the verdict needs {min_seeds}).", ""]
         else:
             lines += _verdict(mean_steps)
     if "LSTM" in by_memory and min(len(group) for group in by_memory.values()) >= AGGREGATE_MIN_SEEDS:
@@ -202,8 +205,10 @@ def _env_section(env_id: str, by_memory: ByMemory, csv_rows: list[list[Any]]) ->
     return lines
 
 
-#: Seeds per memory before the I-Maze target is judged.
+#: Seeds per memory before the I-Maze target is judged: in the first round's sections, and in the decided
+#: grid of issue 15 (its config names the env options), which asks for at least 10.
 VERDICT_MIN_SEEDS = 2
+DECIDED_VERDICT_MIN_SEEDS = 10
 #: Seeds per memory before the rliable aggregate is shown (IQM trims a quarter at each end).
 AGGREGATE_MIN_SEEDS = 4
 
@@ -253,7 +258,9 @@ def build_gtrxl_sample_efficiency(raw: Path, out: Path) -> list[Path]:
         if index == 0:
             lines += [README_EXCERPT, ""]
         for env_id, by_memory in by_config[config_key].items():
-            lines += _env_section(env_id, by_memory, csv_rows)
+            decided = "env_kwargs" in json.loads(config_key)
+            min_seeds = DECIDED_VERDICT_MIN_SEEDS if decided else VERDICT_MIN_SEEDS
+            lines += _env_section(env_id, by_memory, csv_rows, min_seeds)
     lines += [f"![success vs env steps]({TABLE}.png)", ""]
     header = ["env_id", "memory", "seeds", "final_success", "final_low", "final_high", "seeds_reaching"]
     written = write_table(out, TABLE, lines, [*header, "steps_to_threshold_mean", "all_reached", "fps"], csv_rows)
