@@ -159,3 +159,19 @@ def test_the_package_ships_the_files() -> None:
         "default",
         *(i.split("/")[1].rsplit("-v", 1)[0] for i in ENV_IDS),
     }
+
+
+def test_metaworld_chunks_reach_across_its_fixed_length_trials() -> None:
+    """Meta-World's trials never end early: a BPTT chunk must not start at a trial boundary (only at a
+    meta-episode's start), or no gradient crosses it and RL² cannot learn to adapt (the file once had
+    ``seq_len`` = one trial)."""
+    config = read_hparams_file(HPARAMS_DIR / "metaworld.yml")
+    trial = config["env_kwargs"]["max_episode_steps"]
+    meta_episode = config["meta_trials"] * trial
+    n_steps, seq_len = config["n_steps"], config["seq_len"]
+    # Rollouts follow each other and are cut into chunks from their first step; meta-episodes start at step 0.
+    chunk_starts = (
+        rollout + start for rollout in range(0, 8 * meta_episode * n_steps, n_steps) for start in range(0, n_steps, seq_len)
+    )
+    cut = sorted({step for step in chunk_starts if step % trial == 0 and step % meta_episode != 0})
+    assert not cut, f"chunks start at the trial boundaries {cut[:4]} of {config['meta_trials']} trials of {trial} steps"
