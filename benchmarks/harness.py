@@ -102,6 +102,42 @@ def success_curve(window: int) -> Any:
     return SuccessCurve()
 
 
+def return_curve(window: int) -> Any:
+    """A callback that records the mean return of the training episodes ending in each window of env steps.
+
+    After ``learn`` it holds ``window_end`` (env steps at each window's end), ``mean_return`` (the mean
+    return of the episodes that ended in the window, from the ``Monitor``'s ``info["episode"]["r"]``,
+    the undiscounted return of the raw rewards; None if none ended) and ``episodes`` (their count).
+
+    :param window: env steps per window.
+    """
+    import numpy as np
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class ReturnCurve(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.window_end: list[int] = []
+            self.mean_return: list[float | None] = []
+            self.episodes: list[int] = []
+            self._current: list[float] = []
+
+        def _on_step(self) -> bool:
+            for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
+                if done:
+                    if "episode" not in info:
+                        raise ValueError("return_curve needs Monitor-wrapped envs (make_vec_env wraps each in one)")
+                    self._current.append(float(info["episode"]["r"]))
+            if self.num_timesteps >= (len(self.window_end) + 1) * window:
+                self.window_end.append(self.num_timesteps)
+                self.mean_return.append(float(np.mean(self._current)) if self._current else None)
+                self.episodes.append(len(self._current))
+                self._current = []
+            return True
+
+    return ReturnCurve()
+
+
 def evaluate_episodes(model: Any, env: Any, episodes: int, seed: int, info_keys: Sequence[str]) -> dict[str, list[float]]:
     """Play ``episodes`` episodes of the VecEnv ``env`` with sampled actions, recording each as it ends.
 

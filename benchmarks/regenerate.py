@@ -31,6 +31,7 @@ from result_tables.localization import build_localization
 from result_tables.neural_map_doom import build_neural_map_doom
 from result_tables.neural_map_goal_search import build_neural_map_goal_search
 from result_tables.neural_map_speed import build_neural_map_speed
+from result_tables.numpad import build_numpad
 from result_tables.planning import build_planning
 from result_tables.planning_agent import build_planning_agent
 from result_tables.planning_first_person import build_planning_first_person
@@ -64,6 +65,7 @@ TABLES: dict[str, Callable[[Path, Path], list[Path]]] = {
     "localization": build_localization,
     "training_profile": build_training_profile,
     "exploration_study": build_exploration_study,
+    "numpad": build_numpad,
 }
 
 
