@@ -12,7 +12,7 @@ in the same grid, without training: ``Random`` (uniform actions) and ``Oracle``
 
 Run (from the repository root)::
 
-    python benchmarks/numpad.py                 # 2x2 pad, 1.5M steps per run: about 75 minutes of one core
+    python benchmarks/numpad.py                 # 2x2 pad, 1.5M steps per run: 45-75 minutes of one core
     python benchmarks/numpad.py --size 3 --timesteps 1000000    # the thesis's 3x3 pad (no learning at 1M)
     python benchmarks/numpad.py --quick         # a few minutes
     python benchmarks/numpad.py --full          # the thesis's 3x3 scale, 1B steps per run: not for a CPU
@@ -49,7 +49,8 @@ EVAL_INFO = ("completed_sequences", "wrong_presses")
 #: per run. Probes at 1M steps, seed 0 (their records are in the table): on the 3x3 pad neither memory rose
 #: above Random (sequences of 9 pads: LSTM 0.53, GTrXL (GRU) 0.44, Random 0.38 test-split return; of 3 pads:
 #: LSTM 0.46, Random 0.44), on the 2x2 pad the LSTM's return climbed all along (test 1.60, Random 0.74). 1.5M
-#: steps make 3 seeds of both memories about 75 minutes of one core (LSTM ~3,300 fps, GTrXL (GRU) ~1,500).
+#: steps make 3 seeds of both memories about 75 minutes of one core at the probes' speed on the loaded machine
+#: (LSTM ~3,300 fps, GTrXL (GRU) ~1,600); seeds 0 and 1 then took 3-5 min (LSTM) and 9-11 min (GTrXL) per run.
 BUDGET = 1_500_000
 SIZE = 2
 SEQUENCE_LENGTH: int | None = None

@@ -162,6 +162,21 @@ def test_the_return_curve_averages_the_episodes_ending_in_each_window() -> None:
         curve._on_step()
 
 
+def test_the_split_line_counts_the_sequences_of_each_split_and_their_first_pads() -> None:
+    from sb3_memory.envs.numpad import split_sequences
+
+    train, test = (split_sequences(2, 4, 0.2, split) for split in ("train", "test"))
+    first = {
+        name: " ".join(str(sum(s[0] == pad for s in seqs)) for pad in range(4))
+        for name, seqs in (("train", train), ("test", test))
+    }
+    assert numpad_tables.split_text(2, None) == (
+        f"Sequences: {len(train)} for training, {len(test)} held out for the test split (`test_fraction=0.2`); how many "
+        f"start at pad 0, 1, ...: training {first['train']}, test {first['test']}."
+    )
+    assert len(train) + len(test) == 24 and len(train) > len(test)
+
+
 def test_the_final_return_is_the_mean_of_the_last_200_episodes_weighted_by_window() -> None:
     # The last two windows hold 150 + 100 episodes: 200 are reached with both, weighted (not the mean 3.0 of 2 and 4).
     assert numpad_tables.final_return([9.0, 2.0, 4.0], [300, 150, 100]) == pytest.approx((2 * 150 + 4 * 100) / 250)
@@ -212,4 +227,7 @@ def test_each_budget_is_a_section_of_its_own_with_the_references_of_its_config(t
     ]
     # Every section shows its config's references (run once, at budget 0), and no other config's.
     assert md.count("| Oracle | 1 |  | 37.00 [37.00, 37.00] |") == 2 and md.count("| Oracle | 1 |  | 1.00 [1.00, 1.00] |") == 1
-    assert md.index("<!-- readme excerpt -->") < md.index(headings[0])
+    # The README's excerpt is the first section only.
+    assert (
+        md.index("<!-- readme excerpt -->") < md.index(headings[0]) < md.index("<!-- /readme excerpt -->") < md.index(headings[1])
+    )

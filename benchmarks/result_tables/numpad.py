@@ -11,6 +11,7 @@ import numpy as np
 
 from result_tables import (
     README_EXCERPT,
+    README_EXCERPT_END,
     bootstrap_text,
     budgets_line,
     distinct,
@@ -28,7 +29,9 @@ from result_tables import (
 TABLE = "numpad"
 MEMORIES = ("LSTM", "GTrXL (GRU)")
 REFERENCES = ("Random", "Oracle")
-#: Fig. 6.9 (left) of the thesis on the 3x3 pad after 1.0B env steps: a figure without numbers, so its words.
+#: The thesis's training budget per pad size (Fig. 6.9's caption), in env steps.
+THESIS_BUDGETS = {2: 150_000_000, 3: 1_000_000_000, 4: 2_000_000_000}
+#: Fig. 6.9 (left) of the thesis, final return per pad size: a figure without numbers, so its words.
 THESIS_FIG_6_9 = {
     "LSTM": "bad on every pad size (2, 3, 4)",
     "GTrXL (GRU)": "much better than the LSTM",
@@ -55,6 +58,26 @@ CSV_HEADER = [
 ]
 
 Interval = tuple[float, float, float]
+
+
+def split_text(size: int, sequence_length: int | None) -> str:
+    """How the env splits the sequences of a pad (its default ``test_fraction``): counts, and first pads per split."""
+    from sb3_memory.envs.numpad import Numpad, split_sequences
+
+    length = sequence_length or size * size
+    fraction = Numpad(size=size, sequence_length=length).test_fraction
+    if size > 3:
+        return f"Sequences: random walks, held out for the test split by a hash (`test_fraction={fraction:g}`)."
+    counts = {}
+    for split in ("train", "test"):
+        sequences = split_sequences(size, length, fraction, split)
+        first = np.bincount([sequence[0] for sequence in sequences], minlength=size * size)
+        counts[split] = (len(sequences), " ".join(str(int(n)) for n in first))
+    return (
+        f"Sequences: {counts['train'][0]} for training, {counts['test'][0]} held out for the test split "
+        f"(`test_fraction={fraction:g}`); how many start at pad 0, 1, ...: training {counts['train'][1]}, "
+        f"test {counts['test'][1]}."
+    )
 
 
 def final_return(mean_return: list[float | None], episodes: list[int], last: int = FINAL_EPISODES) -> float | None:
@@ -150,7 +173,9 @@ def _header(runs: list[dict[str, Any]], sections: list[tuple[dict[str, Any], int
     minutes = {name: np.mean([r["wall_seconds"] for r in section[name]]) / 60 for name in MEMORIES if name in section}
     timing = ", ".join(f"{name} {value:.0f} min" for name, value in minutes.items())
     estimate = (
-        f"; 3 seeds of both memories: about {3 * sum(minutes.values()):.0f} minutes of one core" if len(minutes) == 2 else ""
+        f"; 3 seeds of both memories at these speeds: about {3 * sum(minutes.values()):.0f} minutes of one core"
+        if len(minutes) == 2
+        else ""
     )
     probes = "; ".join(
         f"{_pad_text(s[2][next(iter(s[2]))][0]['metrics']['env_kwargs'])}, {s[1]:,} steps: {_returns_text(s[2])}"
@@ -174,8 +199,10 @@ def _header(runs: list[dict[str, Any]], sections: list[tuple[dict[str, Any], int
         "memory 512) against a 3-layer LSTM of 256 units (Table 6.7), 5 hyperparameter settings each; Fig. 6.9 has no "
         "numbers, so its words stand beside ours.",
         f"- Reduction: MemoryPPO with the small memories of the `gtrxl_sample_efficiency` table, {budget:,} env steps per "
-        f"run ({budget / 1e9:.2%} of the thesis's 1.0B) on {pad}, chosen so that 3 seeds of both memories take about "
-        "90 minutes of one core on the reference machine (2 CPU cores, shared with other runs). Measured per run: "
+        f"run ({budget / THESIS_BUDGETS[env_kwargs['size']]:.2%} of the thesis's {THESIS_BUDGETS[env_kwargs['size']] / 1e9:g}B "
+        f"for this pad) on {pad}, chosen so that 3 seeds of both memories fit in about "
+        "90 minutes of one core on the reference machine (2 CPU cores, shared with other runs; estimated from the probes' "
+        "speed). Measured per run (the speed changes with the machine's load): "
         f"{timing or 'none yet'}{estimate}."
         + (
             f" Why this pad, not the thesis's 3x3: the single-seed probes of the sections after the first, mean "
@@ -200,6 +227,8 @@ def _section(config: dict[str, Any], budget: int, section: Section, csv_rows: li
         f"`ent_coef={config['ent_coef']}`, `gamma={config['gamma']}`"
         + (", VecNormalize of the observations (frozen for the test split)" if config.get("norm_obs") else "")
         + f"; curve windows of {config['window']:,} steps; {config['eval_episodes']} test episodes per run.",
+        "",
+        split_text(env_kwargs["size"], env_kwargs["sequence_length"]),
         "",
     ]
     for name in ordered((n for n in section if n in MEMORIES), MEMORIES):
@@ -239,7 +268,7 @@ def _section(config: dict[str, Any], budget: int, section: Section, csv_rows: li
             ]
         )
     header = ["agent", "seeds", "final train return", "test-split return", "test sequences / episode", "fps (shared CPU)"]
-    lines += [*markdown_table([*header, "thesis (Fig. 6.9, 3x3)"], rows, "lrrrrrl"), ""]
+    lines += [*markdown_table([*header, "thesis (Fig. 6.9)"], rows, "lrrrrrl"), ""]
     lines += [verdict({name: tests[name] for name in MEMORIES if name in tests}), ""]
     return lines
 
@@ -294,7 +323,7 @@ def build_numpad(raw: Path, out: Path) -> list[Path]:
             lines += [README_EXCERPT, ""]
         lines += _section(config, budget, section, csv_rows)
         if index == 0:
-            lines += [f"![return vs env steps]({TABLE}.png)", ""]
+            lines += [f"![return vs env steps]({TABLE}.png)", "", README_EXCERPT_END, ""]
     written = write_table(out, TABLE, lines, CSV_HEADER, csv_rows)
     png_path = out / f"{TABLE}.png"
     _plot(png_path, sections[0][2])
