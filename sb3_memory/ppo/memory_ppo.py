@@ -269,6 +269,7 @@ class MemoryPPO(OnPolicyAlgorithm):
             self._last_memory_states = self.policy.initial_states(env.num_envs)
 
         n_steps = 0
+        trial_starts = cut_trial_starts = 0  # new trials of a meta-episode in this rollout; those at a chunk start
         rollout_buffer.reset()
         if self.use_sde:
             self.policy.reset_noise(env.num_envs)
@@ -299,6 +300,12 @@ class MemoryPPO(OnPolicyAlgorithm):
                 return False
             self._update_info_buffer(infos, dones)
             n_steps += 1
+            # A trial of a MetaEpisode ended without ending the meta-episode: the next step starts a
+            # trial; it is a chunk start at a multiple of seq_len, or as the next rollout's first step.
+            for info, done in zip(infos, dones, strict=True):
+                if "trial_length" in info and not done:
+                    trial_starts += 1
+                    cut_trial_starts += n_steps % self.seq_len == 0 or n_steps == n_rollout_steps
 
             if isinstance(self.action_space, spaces.Discrete):
                 actions = actions.reshape(-1, 1)
@@ -320,9 +327,29 @@ class MemoryPPO(OnPolicyAlgorithm):
             episode_starts = th.as_tensor(dones, dtype=th.float32, device=self.device)
             values = self.policy.predict_values(obs_as_tensor(new_obs, self.device), states, episode_starts)  # type: ignore[arg-type]
         rollout_buffer.compute_returns_and_advantage(last_values=values, dones=dones)
+        self._warn_if_trials_are_chunks(trial_starts, cut_trial_starts, env.num_envs)
         callback.update_locals(locals())
         callback.on_rollout_end()
         return True
+
+    def _warn_if_trials_are_chunks(self, trial_starts: int, cut_trial_starts: int, n_envs: int) -> None:
+        """Warn once when every trial of the rollout's meta-episodes started at a BPTT chunk start.
+
+        Truncated BPTT cuts the gradient at every chunk start, so no gradient then crosses a trial
+        boundary and what a trial finds out is never trained to be kept for the next one: RL² cannot
+        learn to adapt (trials of a fixed length with ``seq_len`` equal to it, or dividing it).
+        At least one trial start per env, so that chance alignment of varying trials does not warn.
+        """
+        if getattr(self, "_warned_trial_chunks", False) or trial_starts < n_envs or cut_trial_starts < trial_starts:
+            return
+        self._warned_trial_chunks = True
+        warnings.warn(
+            f"every one of the {trial_starts} trial boundaries in this rollout falls on the start of a BPTT chunk "
+            f"(seq_len={self.seq_len}, n_steps={self.n_steps}): no gradient crosses from one trial to the next, so "
+            "the memory cannot learn to carry what a trial found out; with trials of a fixed length, make every "
+            "chunk hold whole meta-episodes (seq_len = n_steps = n_trials x trial length)",
+            stacklevel=2,
+        )
 
     def _bootstrap_timeouts(
         self, rewards: np.ndarray, dones: np.ndarray, infos: list[dict[str, Any]], states: MemoryStates
