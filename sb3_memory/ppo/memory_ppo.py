@@ -305,7 +305,7 @@ class MemoryPPO(OnPolicyAlgorithm):
             for info, done in zip(infos, dones, strict=True):
                 if "trial_length" in info and not done:
                     trial_starts += 1
-                    cut_trial_starts += n_steps % self.seq_len == 0 or n_steps == n_rollout_steps
+                    cut_trial_starts += n_steps % rollout_buffer.seq_len == 0 or n_steps == n_rollout_steps
 
             if isinstance(self.action_space, spaces.Discrete):
                 actions = actions.reshape(-1, 1)
