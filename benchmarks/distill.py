@@ -84,6 +84,17 @@ class Config:
     gamma: float = 0.99
     window: int = 10_000
     device: str = "cpu"
+    #: I-Maze (9x9 and 15x15) ends at its horizon as the thesis's does, without reward (``terminated``),
+    #: instead of the env's default truncation, which PPO bootstraps: on the 9x9 I-Maze the LSTM then
+    #: reaches 95% in 9 of 10 seeds (``gtrxl_sample_efficiency``'s decided grid). Records without the
+    #: field ran the truncating I-Maze.
+    imaze_timeout_terminates: bool = True
+
+
+def env_kwargs(env_id: str, settings: Config) -> dict[str, Any]:
+    """The options of ``env_id`` under ``settings``: :data:`ENVS`' and, for I-Maze, its ending."""
+    ending = {"timeout_terminates": True} if settings.imaze_timeout_terminates and "IMaze" in env_id else {}
+    return {**ENVS[env_id], **ending}
 
 
 def _resolve(policy_kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -139,7 +150,8 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
             return True
 
     curve = Curve()
-    env = make_vec_env(cell.env_id, n_envs=settings.n_envs, seed=cell.seed, env_kwargs=ENVS[cell.env_id])
+    cell_env_kwargs = env_kwargs(cell.env_id, settings)
+    env = make_vec_env(cell.env_id, n_envs=settings.n_envs, seed=cell.seed, env_kwargs=cell_env_kwargs)
     start = time.perf_counter()
     if kind == "ppo":
         model = memory_ppo(options["policy"], env, settings, _resolve(options["policy_kwargs"]), cell.seed)
@@ -182,6 +194,7 @@ def train_cell(cell: Cell, config: dict[str, Any]) -> dict[str, Any]:
         "learner_idle_fraction": learner_idle,
         "dprl_ratio": model.timings.get("dprl_ratio") if kind == "ald" else None,
         "method": {"kind": kind, **options},
+        "env_kwargs": cell_env_kwargs,
     }
 
 

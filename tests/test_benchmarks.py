@@ -392,3 +392,19 @@ def test_distill_ablation_verdicts_follow_the_thesis_direction_of_each_ablation(
     values["ALD (DpRL 4)"]["steps_auc"] = (0.20, 0.15, 0.24)
     assert "**not held** (intervals separated)" in distill_tables.ablation_verdicts(values)[0]
     assert distill_tables.ablation_verdicts({"ALD (DpRL 4)": values["ALD (DpRL 4)"]}) == []  # no ALD: nothing to judge
+
+
+def test_distill_runs_imaze_with_the_thesis_ending_and_keeps_other_envs_as_they_are() -> None:
+    distill = load_benchmark("distill")
+    settings = distill.Config()
+    assert distill.env_kwargs("sb3_memory/IMaze-v0", settings) == {"timeout_terminates": True}
+    assert distill.env_kwargs("sb3_memory/IMaze15-v0", settings) == {"timeout_terminates": True}
+    assert distill.env_kwargs("sb3_memory/MetaFetch-v0", settings) == {}
+    truncating = dataclasses.replace(settings, imaze_timeout_terminates=False)
+    assert distill.env_kwargs("sb3_memory/IMaze-v0", truncating) == {}
+    harness = load_benchmark("harness")
+    tiny = dataclasses.asdict(
+        dataclasses.replace(settings, n_envs=2, n_steps=32, batch_size=64, seq_len=16, n_epochs=1, window=64)
+    )
+    metrics = distill.train_cell(harness.Cell("sb3_memory/IMaze-v0", "LSTM", 0, 128), tiny)
+    assert metrics["env_kwargs"] == {"timeout_terminates": True}

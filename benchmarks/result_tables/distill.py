@@ -98,6 +98,9 @@ def _header(runs: Runs) -> list[str]:
         "titles, a 32-unit LSTM and a 2-layer GTrXL with `d_model=64` (the thesis: a 2-layer (9x9) or 4-layer (15x15, "
         "Meta-Fetch) GTrXL with `d_model=256`, 30 actors, V-MPO, millions of env steps, 9x9 and 15x15 I-Maze and "
         "Meta-Fetch). ALD runs on one machine (`backend='local'`: the processes of §7.3 in turn).",
+        "- I-Maze's ending: with `imaze_timeout_terminates=True` in a section's settings the episode ends at the horizon "
+        "without reward (`terminated`), as the thesis's; the sections without it ran the env's default, a truncation that "
+        "PPO and V-trace bootstrap from the value.",
         "- Success: the success rate of the training episodes (stochastic actions, the actor's for ALD) that ended in each "
         f"window; final: the mean of the last {FINAL_SHARE:.0%} of the windows; steps AUC: the mean success over the "
         "windows (the area under the curve against env steps); wall AUC: the mean success over `[0, T]` seconds of "
