@@ -278,6 +278,19 @@ def _imaze_verdict(
     return target
 
 
+def test_gtrxl_target_says_whether_the_intervals_refute_it(tmp_path: Path) -> None:
+    # GTrXL (GRU) reaches 95% only in the last window (20,000 steps) of both seeds: its interval lies above
+    # half the LSTM's (16,000 and 18,000 steps).
+    late = {seed: [None] * 9 + [0.96] for seed in (0, 1)}
+    _imaze_verdict(tmp_path, late)
+    md = (tmp_path / "out" / "gtrxl_sample_efficiency.md").read_text()
+    (intervals,) = [line for line in md.splitlines() if line.startswith("Intervals:")]
+    assert intervals.endswith(
+        "[20,000, 20,000] (a seed that never reached it counts its budget) against 0.5 x the "
+        "LSTM's [8,000, 9,000]: above, the target refuted with separated intervals."
+    )
+
+
 def test_gtrxl_target_is_met_in_under_half_the_lstm_steps(tmp_path: Path) -> None:
     # The fixture: GTrXL (GRU) reaches 95% at 6,000 and 8,000 steps, the LSTM at 16,000 and 18,000.
     assert _imaze_verdict(tmp_path).endswith("ratio 0.41, **met**.")

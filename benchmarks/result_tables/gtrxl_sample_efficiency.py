@@ -129,8 +129,11 @@ def _config_lines(config: dict[str, Any], by_env: dict[str, ByMemory]) -> list[s
     return [*lines, ""]
 
 
-def _memory_row(env_id: str, name: str, group: list[dict[str, Any]], csv_rows: list[list[Any]]) -> tuple[list[str], float, bool]:
-    """One memory's row (its ``/ LSTM`` cell left empty), its mean steps to the threshold and whether every seed reached it."""
+def _memory_row(
+    env_id: str, name: str, group: list[dict[str, Any]], csv_rows: list[list[Any]]
+) -> tuple[list[str], tuple[float, float, float], bool]:
+    """One memory's row (its ``/ LSTM`` cell left empty), its mean steps to the threshold with their interval
+    ``(mean, low, high)`` and whether every seed reached it."""
     reached = [steps_to_threshold(r["metrics"]["window_end"], r["metrics"]["success"]) for r in group]
     censored = [s if s is not None else int(r["cell"]["budget"]) for s, r in zip(reached, group, strict=True)]
     n_reached = sum(s is not None for s in reached)
@@ -151,11 +154,14 @@ def _memory_row(env_id: str, name: str, group: list[dict[str, Any]], csv_rows: l
         "" if thesis is None else f"{thesis:g}",
     ]
     csv_rows.append([env_id, name, len(group), *final, n_reached, number(steps_mean), int(all_reached), number(fps)])
-    return row, steps_mean, all_reached
+    return row, (steps_mean, steps_low, steps_high), all_reached
 
 
-def _verdict(mean_steps: dict[str, tuple[float, bool]]) -> list[str]:
-    """The I-Maze target: GTrXL (GRU) reaches the threshold in at most :data:`TARGET_RATIO` x the LSTM's steps."""
+def _verdict(mean_steps: dict[str, tuple[float, bool]], intervals: dict[str, tuple[float, float]]) -> list[str]:
+    """The I-Maze target: GTrXL (GRU) reaches the threshold in at most :data:`TARGET_RATIO` x the LSTM's steps.
+
+    :param intervals: per memory, the 95% interval of its mean steps to the threshold.
+    """
     lstm = mean_steps["LSTM"]
     gtrxl_steps, gtrxl_reached = mean_steps["GTrXL (GRU)"]
     ratio = gtrxl_steps / lstm[0]
@@ -165,9 +171,20 @@ def _verdict(mean_steps: dict[str, tuple[float, bool]]) -> list[str]:
         verdict = "met" + ("" if lstm[1] else f" (the LSTM did not reach {THRESHOLD:.0%} in every seed)")
     else:
         verdict = "NOT MET" if lstm[1] else "undetermined (the LSTM did not reach the threshold in every seed)"
+    (gtrxl_low, gtrxl_high), (lstm_low, lstm_high) = intervals["GTrXL (GRU)"], intervals["LSTM"]
+    target_low, target_high = TARGET_RATIO * lstm_low, TARGET_RATIO * lstm_high
+    if gtrxl_low > target_high:
+        relation = "above, the target refuted with separated intervals"
+    elif gtrxl_high < target_low:
+        relation = "below, separated intervals"
+    else:
+        relation = "overlapping, the intervals do not decide"
     return [
         f"Target: GTrXL (GRU) reaches {THRESHOLD:.0%} success in at most {TARGET_RATIO:g} x the LSTM's env steps: "
         f"ratio {ratio:.2f}, **{verdict}**.",
+        "",
+        f"Intervals: GTrXL (GRU)'s steps to {THRESHOLD:.0%} [{gtrxl_low:,.0f}, {gtrxl_high:,.0f}] (a seed that never reached "
+        f"it counts its budget) against {TARGET_RATIO:g} x the LSTM's [{target_low:,.0f}, {target_high:,.0f}]: {relation}.",
         "",
     ]
 
@@ -180,11 +197,12 @@ def _env_section(env_id: str, by_memory: ByMemory, csv_rows: list[list[Any]], mi
     budget = distinct(r["cell"]["budget"] for group in by_memory.values() for r in group)
     env_kwargs = next(iter(by_memory.values()))[0]["metrics"]["env_kwargs"]
     options = f" with `{env_kwargs}`" if env_kwargs else ""
-    rows, mean_steps = [], {}
+    rows, mean_steps, intervals = [], {}, {}
     for name in ordered(by_memory, MEMORIES):
         row, steps, all_reached = _memory_row(env_id, name, sorted(by_memory[name], key=lambda r: r["cell"]["seed"]), csv_rows)
         rows.append(row)
-        mean_steps[name] = (steps, all_reached)
+        mean_steps[name] = (steps[0], all_reached)
+        intervals[name] = steps[1:]
     lstm = mean_steps.get("LSTM")
     for row in rows:
         if lstm is not None and row[0] != "LSTM":
@@ -199,7 +217,7 @@ def _env_section(env_id: str, by_memory: ByMemory, csv_rows: list[list[Any]], mi
         if fewest < min_seeds:
             lines += [f"Target: not judged yet ({fewest} seed(s) of some memory; the verdict needs {min_seeds}).", ""]
         else:
-            lines += _verdict(mean_steps)
+            lines += _verdict(mean_steps, intervals)
     if "LSTM" in by_memory and min(len(group) for group in by_memory.values()) >= AGGREGATE_MIN_SEEDS:
         lines += _aggregate(by_memory)
     return lines
