@@ -68,6 +68,36 @@ def memory_ppo(policy: str, env: Any, settings: Any, policy_kwargs: dict[str, An
     return MemoryPPO(policy, env, policy_kwargs=policy_kwargs, seed=seed, **kwargs)
 
 
+def _window_curve(window: int, name: str, value: Callable[[dict[str, Any]], float]) -> Any:
+    """A callback that records, per window of ``window`` env steps, the mean of ``value(info)`` over the
+    training episodes ending in it (``info`` of their last step), as the list attribute ``name`` (None for a
+    window where none ended), with ``window_end`` (env steps at each window's end) and ``episodes`` (counts)."""
+    import numpy as np
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class WindowCurve(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.window_end: list[int] = []
+            self.episodes: list[int] = []
+            self._means: list[float | None] = []
+            setattr(self, name, self._means)
+            self._current: list[float] = []
+
+        def _on_step(self) -> bool:
+            for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
+                if done:
+                    self._current.append(value(info))
+            if self.num_timesteps >= (len(self.window_end) + 1) * window:
+                self.window_end.append(self.num_timesteps)
+                self._means.append(float(np.mean(self._current)) if self._current else None)
+                self.episodes.append(len(self._current))
+                self._current = []
+            return True
+
+    return WindowCurve()
+
+
 def success_curve(window: int) -> Any:
     """A callback that records the success rate of the training episodes ending in each window of env steps.
 
@@ -77,29 +107,13 @@ def success_curve(window: int) -> Any:
 
     :param window: env steps per window.
     """
-    import numpy as np
-    from stable_baselines3.common.callbacks import BaseCallback
+    return _window_curve(window, "success", lambda info: float(info["success"]))
 
-    class SuccessCurve(BaseCallback):
-        def __init__(self) -> None:
-            super().__init__()
-            self.window_end: list[int] = []
-            self.success: list[float | None] = []
-            self.episodes: list[int] = []
-            self._current: list[float] = []
 
-        def _on_step(self) -> bool:
-            for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
-                if done:
-                    self._current.append(float(info["success"]))
-            if self.num_timesteps >= (len(self.window_end) + 1) * window:
-                self.window_end.append(self.num_timesteps)
-                self.success.append(float(np.mean(self._current)) if self._current else None)
-                self.episodes.append(len(self._current))
-                self._current = []
-            return True
-
-    return SuccessCurve()
+def _episode_return(info: dict[str, Any]) -> float:
+    if "episode" not in info:
+        raise ValueError("return_curve needs Monitor-wrapped envs (make_vec_env wraps each in one)")
+    return float(info["episode"]["r"])
 
 
 def return_curve(window: int) -> Any:
@@ -111,31 +125,7 @@ def return_curve(window: int) -> Any:
 
     :param window: env steps per window.
     """
-    import numpy as np
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    class ReturnCurve(BaseCallback):
-        def __init__(self) -> None:
-            super().__init__()
-            self.window_end: list[int] = []
-            self.mean_return: list[float | None] = []
-            self.episodes: list[int] = []
-            self._current: list[float] = []
-
-        def _on_step(self) -> bool:
-            for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
-                if done:
-                    if "episode" not in info:
-                        raise ValueError("return_curve needs Monitor-wrapped envs (make_vec_env wraps each in one)")
-                    self._current.append(float(info["episode"]["r"]))
-            if self.num_timesteps >= (len(self.window_end) + 1) * window:
-                self.window_end.append(self.num_timesteps)
-                self.mean_return.append(float(np.mean(self._current)) if self._current else None)
-                self.episodes.append(len(self._current))
-                self._current = []
-            return True
-
-    return ReturnCurve()
+    return _window_curve(window, "mean_return", _episode_return)
 
 
 def evaluate_episodes(model: Any, env: Any, episodes: int, seed: int, info_keys: Sequence[str]) -> dict[str, list[float]]:
